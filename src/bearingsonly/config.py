@@ -1,0 +1,734 @@
+"""Validated scenario schema and loader (TOML at the door, trusted values inside).
+
+A scenario file is TOML. Every key carries its unit in its name; angles are in
+degrees here and become radians exactly once, in the helpers of :class:`Scenario`
+(DESIGN §2). Every bad input raises :class:`ScenarioError` with a single line that
+names the key as a dotted path (``observer.speed_km_s``, ``threats[1].position_km``)
+and the reason, e.g. ``scenario4.toml: observer.speed_km_s: must be > 0 (got -1.0)``.
+
+Keys (defaults are the DESIGN values; a minimal file needs only ``name``,
+``duration_s``, ``dt_s``, ``[target] motion, position_km`` and
+``[observer] position_km``)::
+
+    name = "scenario4"                # required; letters, digits, '_', '-', '.'
+    description = ""                  # free text
+    duration_s = 1800.0               # required, > 0, a whole number of steps dt_s
+    dt_s = 10.0                       # required, > 0: measurement / decision interval
+
+    [target]
+    motion = "constant_velocity"      # required: "constant_velocity" (1) or "static"
+    position_km = [100.0, 100.0]      # required: true initial position
+    velocity_km_s = [0.0, 0.0]        # constant_velocity only
+    q_km2_s3 = 1e-11                  # constant_velocity only, >= 0; DESIGN §3
+
+    [observer]
+    position_km = [0.0, 0.0]          # required
+    speed_km_s = 0.1                  # > 0
+    course_deg = 45.0                 # initial course, counter-clockwise from east (27)
+    max_turn_deg = 60.0               # 0 < max_turn <= 180: course change per step
+    actions = 7                       # >= 1 course changes evenly over ±max_turn
+
+    [sensor]
+    sigma_deg = 0.5                   # > 0: bearing noise std (2)
+
+    [filter]
+    position_std_km = 10.0            # > 0: P0 position std, x̂0 ~ N(x0, P0)
+    velocity_std_km_s = 0.01          # > 0, moving targets only
+    q_km2_s3 = <target.q_km2_s3>      # >= 0, moving targets only: filter's own q
+    init = "gaussian"                 # or "bearing_range" (DESIGN §3, second option)
+
+    [reward]
+    epsilon = 0.001                   # >= 0: threat weight ε of (23)
+    d_lim_km = 20.0                   # > 0: default threat range d_lim of (20)-(22)
+    angle_unit = "deg"                # "deg" | "rad": unit of bearings and σ in (19)
+    substeps = 4                      # >= 1: quadrature sub-steps per interval (23)
+
+    [planner]
+    horizon_s = 120.0                 # T; >= dt_s, a whole number of steps
+    terminal = "cost_to_go"           # or "none" (J_N = 0); DESIGN §5
+    replan_every_s = 120.0            # planning period; >= dt_s, <= horizon_s, whole steps
+    grid_points = 32                  # >= 1: N points of each CLVQ grid
+    samples = 2000                    # >= grid_points: M Monte Carlo samples
+    lattice_km = 0.25                 # >= 0: node-merging position cell (0 = no merging)
+    lattice_deg = 1.0                 # 0 <= . < 360: node-merging course bin (0 = none)
+
+    [[threats]]                       # zero or more
+    position_km = [40.0, 30.0]        # required
+    keepout_km = 0.0                  # >= 0: hard keep-out radius (0 = none)
+    d_lim_km = <reward.d_lim_km>      # > 0: this threat's d_lim
+
+Decisions (not fixed by the paper or DESIGN)
+--------------------------------------------
+* Types are strict: an integer is accepted where a float is expected, nothing else
+  is converted (``"0.1"`` or ``true`` for a speed is an error, so is ``7.0`` for
+  ``actions``). NaN and infinities are rejected everywhere.
+* A key that the chosen model would silently ignore is an error: with
+  ``target.motion = "static"`` the keys ``target.velocity_km_s``,
+  ``target.q_km2_s3``, ``filter.velocity_std_km_s`` and ``filter.q_km2_s3`` are not
+  allowed.
+* Time keys must be whole multiples of ``dt_s`` (relative tolerance 1e-9).
+  ``planner.horizon_s`` may exceed ``duration_s`` (the planner looks past the end
+  of the mission; truncating is the planner's business).
+* The observer may not start inside or on any keep-out circle, nor within
+  ``MIN_SEPARATION_KM`` = 1e-3 km (1 m) of a threat centre (the potential ``1/d``
+  of (20) is unbounded there) or of the target (the bearing (2) is undefined and
+  the Jacobian ``1/r²`` blows up).
+* With ``max_turn_deg = 180`` and an odd number of actions, −180° and +180° are the
+  same course; both are kept so that the action index stays a plain linspace.
+
+Constructing :class:`Scenario` directly raises pydantic's ``ValidationError``; user
+input goes through :func:`load_scenario` or :func:`parse_scenario`, which turn it
+into :class:`ScenarioError`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from bearingsonly.models import BearingSensor, ConstantVelocity, StaticTarget
+from bearingsonly.units import deg2rad, wrap_angle
+
+if TYPE_CHECKING:
+    from bearingsonly.threats import ThreatField
+
+__all__ = [
+    "MIN_SEPARATION_KM",
+    "FilterConfig",
+    "ObserverConfig",
+    "PlannerConfig",
+    "RewardConfig",
+    "Scenario",
+    "ScenarioError",
+    "SensorConfig",
+    "TargetConfig",
+    "ThreatConfig",
+    "load_scenario",
+    "parse_scenario",
+]
+
+#: Smallest allowed initial distance (km) between the observer and the target or a
+#: threat centre: 1 m, far below any sensible geometry, far above rounding.
+MIN_SEPARATION_KM = 1e-3
+
+# Relative tolerance for "a whole number of steps" (10 s steps of 1800 s are exact;
+# 0.3 s / 0.1 s is 2.9999999999999996 in floating point).
+_STEP_RTOL = 1e-9
+
+# How many problems one error line lists before it says "(+N more)".
+_MAX_LISTED = 3
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used, described in one line.
+
+    Parameters
+    ----------
+    reason : str
+        What is wrong, e.g. ``"must be > 0 (got -1.0)"``.
+    key : str, optional
+        Dotted path of the offending key, e.g. ``"observer.speed_km_s"``.
+    source : str, optional
+        Where the scenario came from (file name or ``"<dict>"``).
+
+    Notes
+    -----
+    ``str(error)`` is ``"<source>: <key>: <reason>"`` (empty parts left out) and
+    never contains a newline, so a command-line tool can print it as is.
+    """
+
+    def __init__(self, reason: str, key: str = "", source: str = "") -> None:
+        self.reason = _one_line(reason)
+        self.key = key
+        self.source = source
+        super().__init__(": ".join(part for part in (source, key, self.reason) if part))
+
+    def __reduce__(self) -> tuple[type[ScenarioError], tuple[str, str, str]]:
+        # Keep key/source when the error crosses a process boundary.
+        return (type(self), (self.reason, self.key, self.source))
+
+
+class _Problem(ValueError):
+    """A cross-field problem raised inside a validator; ``key`` is relative to it."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}")
+
+
+# --------------------------------------------------------------------------- types
+
+
+def _as_pair(value: Any) -> Any:
+    """Accept a TOML array (list) of exactly two elements as a tuple."""
+    if isinstance(value, list | tuple):
+        if len(value) != 2:
+            raise PydanticCustomError(
+                "vector_length", "must have 2 elements [x, y] (got {n})", {"n": len(value)}
+            )
+        return tuple(value)
+    raise PydanticCustomError(
+        "vector_type", "must be an array of 2 numbers [x, y] (got {kind})",
+        {"kind": _kind(value)},
+    )
+
+
+_Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+_Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
+_NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
+_Count = Annotated[int, Field(strict=True, ge=1)]
+_Vec2 = Annotated[tuple[_Finite, _Finite], BeforeValidator(_as_pair)]
+
+_MODEL_CONFIG = ConfigDict(frozen=True, extra="forbid", str_strip_whitespace=False)
+
+
+# --------------------------------------------------------------------------- sections
+
+
+class TargetConfig(BaseModel):
+    """``[target]``: the true target's motion model and initial state (1)."""
+
+    model_config = _MODEL_CONFIG
+
+    motion: Literal["constant_velocity", "static"]
+    position_km: _Vec2
+    velocity_km_s: _Vec2 = (0.0, 0.0)
+    q_km2_s3: _NonNegative = 1e-11
+
+    @model_validator(mode="after")
+    def _static_has_no_dynamics(self) -> TargetConfig:
+        if self.motion == "static":
+            for key in ("velocity_km_s", "q_km2_s3"):
+                if key in self.model_fields_set:
+                    raise _Problem(key, 'not allowed when target.motion = "static"')
+        return self
+
+
+class ObserverConfig(BaseModel):
+    """``[observer]``: initial state and kinematic limits of the UAV (27)."""
+
+    model_config = _MODEL_CONFIG
+
+    position_km: _Vec2
+    speed_km_s: _Positive = 0.1
+    course_deg: _Finite = 45.0
+    max_turn_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)] = 60.0
+    actions: _Count = 7
+
+
+class SensorConfig(BaseModel):
+    """``[sensor]``: bearing noise of (2)."""
+
+    model_config = _MODEL_CONFIG
+
+    sigma_deg: _Positive = 0.5
+
+    def __call__(self) -> BearingSensor:
+        """``BearingSensor(sigma)`` with σ in radians (2).
+
+        Decision: ``scenario.sensor`` is the ``[sensor]`` section (so
+        ``scenario.sensor.sigma_deg`` is the number from the file) and the public
+        contract also asks for ``scenario.sensor()`` to return the model object;
+        a callable section serves both without renaming the TOML key.
+        """
+        return BearingSensor(sigma=float(deg2rad(self.sigma_deg)))
+
+
+class FilterConfig(BaseModel):
+    """``[filter]``: the filter's prior and (optionally mismatched) process noise.
+
+    ``init = "gaussian"`` draws ``x̂0 ~ N(x0, P0)`` per run; ``"bearing_range"`` is
+    the bearing-plus-range-prior initialisation of DESIGN §3, whose details belong
+    to the initialisation routine (the std keys keep their meaning as 1-σ priors).
+    """
+
+    model_config = _MODEL_CONFIG
+
+    position_std_km: _Positive = 10.0
+    velocity_std_km_s: _Positive = 0.01
+    q_km2_s3: _NonNegative | None = None
+    init: Literal["gaussian", "bearing_range"] = "gaussian"
+
+
+class RewardConfig(BaseModel):
+    """``[reward]``: stage reward (23) = information (19) − ε × threat potential (20)-(22).
+
+    ``angle_unit`` fixes the unit system of (19) (DESIGN §2): with ``"deg"`` the
+    bearing rate and σ are in degrees, so that ε = 0.001 balances the two terms as
+    in the paper; ranges and threat distances are always km, time s.
+    """
+
+    model_config = _MODEL_CONFIG
+
+    epsilon: _NonNegative = 0.001
+    d_lim_km: _Positive = 20.0
+    angle_unit: Literal["deg", "rad"] = "deg"
+    substeps: _Count = 4
+
+
+class PlannerConfig(BaseModel):
+    """``[planner]``: horizon, terminal reward, quantization and node merging (§§5-7)."""
+
+    model_config = _MODEL_CONFIG
+
+    horizon_s: _Positive = 120.0
+    terminal: Literal["cost_to_go", "none"] = "cost_to_go"
+    replan_every_s: _Positive = 120.0
+    grid_points: _Count = 32
+    samples: _Count = 2000
+    lattice_km: _NonNegative = 0.25
+    lattice_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=360)] = 1.0
+
+    @model_validator(mode="after")
+    def _enough_samples(self) -> PlannerConfig:
+        if self.samples < self.grid_points:
+            raise _Problem(
+                "samples",
+                f"must be >= planner.grid_points = {self.grid_points} (got {self.samples})",
+            )
+        return self
+
+
+class ThreatConfig(BaseModel):
+    """``[[threats]]``: one static threat (20)-(22) with an optional hard keep-out radius."""
+
+    model_config = _MODEL_CONFIG
+
+    position_km: _Vec2
+    keepout_km: _NonNegative = 0.0
+    d_lim_km: _Positive | None = None
+
+
+_SECTIONS: dict[str, type[BaseModel]] = {
+    "target": TargetConfig,
+    "observer": ObserverConfig,
+    "sensor": SensorConfig,
+    "filter": FilterConfig,
+    "reward": RewardConfig,
+    "planner": PlannerConfig,
+    "threats": ThreatConfig,
+}
+
+
+# --------------------------------------------------------------------------- scenario
+
+
+class Scenario(BaseModel):
+    """A validated, immutable scenario; see the module docstring for every key.
+
+    Derived quantities (radians, step counts, model objects) are computed by the
+    properties and methods below, never stored, so the model stays a plain
+    record of what the file says.
+    """
+
+    model_config = _MODEL_CONFIG
+
+    name: Annotated[str, Field(strict=True, pattern=r"^[A-Za-z0-9_.\-]+$")]
+    description: Annotated[str, Field(strict=True)] = ""
+    duration_s: _Positive
+    dt_s: _Positive
+    target: TargetConfig
+    observer: ObserverConfig
+    sensor: SensorConfig = Field(default_factory=SensorConfig)
+    filter: FilterConfig = Field(default_factory=FilterConfig)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    planner: PlannerConfig = Field(default_factory=PlannerConfig)
+    threats: tuple[ThreatConfig, ...] = ()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        dt = self.dt_s
+        _whole_steps("duration_s", self.duration_s, dt)
+        _whole_steps("planner.horizon_s", self.planner.horizon_s, dt)
+        _whole_steps("planner.replan_every_s", self.planner.replan_every_s, dt)
+        if self.planner.replan_every_s > self.planner.horizon_s * (1 + _STEP_RTOL):
+            raise _Problem(
+                "planner.replan_every_s",
+                f"must be <= planner.horizon_s = {self.planner.horizon_s!r} "
+                f"(got {self.planner.replan_every_s!r})",
+            )
+        if self.target.motion == "static":
+            for key in ("velocity_std_km_s", "q_km2_s3"):
+                if key in self.filter.model_fields_set:
+                    raise _Problem(f"filter.{key}", 'not allowed when target.motion = "static"')
+        obs = np.asarray(self.observer.position_km)
+        r = float(np.hypot(*(np.asarray(self.target.position_km) - obs)))
+        if r < MIN_SEPARATION_KM:
+            raise _Problem(
+                "target.position_km",
+                f"target starts on the observer (distance {r:.3g} km < "
+                f"{MIN_SEPARATION_KM:g} km): the bearing is undefined",
+            )
+        for i, threat in enumerate(self.threats):
+            d = float(np.hypot(*(np.asarray(threat.position_km) - obs)))
+            if threat.keepout_km > 0 and d <= threat.keepout_km:
+                where, rel = ("inside", "<") if d < threat.keepout_km else ("on the edge of", "=")
+                raise _Problem(
+                    f"threats[{i}]",
+                    f"observer starts {where} the keep-out radius "
+                    f"(distance {d:.6g} km {rel} {threat.keepout_km:.6g} km)",
+                )
+            if d < MIN_SEPARATION_KM:
+                raise _Problem(
+                    f"threats[{i}]",
+                    f"observer starts on the threat centre (distance {d:.3g} km < "
+                    f"{MIN_SEPARATION_KM:g} km): the potential 1/d is unbounded",
+                )
+        return self
+
+    # ---- step counts
+
+    @property
+    def steps(self) -> int:
+        """Number of measurement steps K = duration_s / dt_s."""
+        return round(self.duration_s / self.dt_s)
+
+    @property
+    def horizon_steps(self) -> int:
+        """Planning horizon H = horizon_s / dt_s (>= 1; the paper's T = 120 s is 12)."""
+        return round(self.planner.horizon_s / self.dt_s)
+
+    @property
+    def replan_steps(self) -> int:
+        """Planning period in steps, 1 <= replan_steps <= horizon_steps."""
+        return round(self.planner.replan_every_s / self.dt_s)
+
+    @property
+    def is_static(self) -> bool:
+        """True for a static target (2-state model)."""
+        return self.target.motion == "static"
+
+    # ---- models
+
+    def motion(self) -> ConstantVelocity | StaticTarget:
+        """The true target's model: ``ConstantVelocity(dt_s, q)`` (1) or ``StaticTarget()``."""
+        if self.is_static:
+            return StaticTarget()
+        return ConstantVelocity(dt=self.dt_s, q=self.target.q_km2_s3)
+
+    def filter_motion(self) -> ConstantVelocity | StaticTarget:
+        """The model the filter assumes: as :meth:`motion` but with ``filter.q_km2_s3`` if given."""
+        if self.is_static:
+            return StaticTarget()
+        q = self.filter.q_km2_s3
+        return ConstantVelocity(dt=self.dt_s, q=self.target.q_km2_s3 if q is None else q)
+
+    def sensor_model(self) -> BearingSensor:
+        """The bearing sensor (2); the same as ``scenario.sensor()``."""
+        return self.sensor()
+
+    def actions_rad(self) -> NDArray[np.float64]:
+        """Course changes (rad), shape (A,), evenly spread over ±max_turn; ``[0]`` if A = 1."""
+        a, turn = self.observer.actions, self.observer.max_turn_deg
+        if a == 1:
+            return np.zeros(1)
+        return deg2rad(np.linspace(-turn, turn, a))
+
+    def observer_position(self) -> NDArray[np.float64]:
+        """Initial observer position (km), shape (2,)."""
+        return np.array(self.observer.position_km, dtype=float)
+
+    def observer_course(self) -> float:
+        """Initial observer course (rad, counter-clockwise from east, wrapped to (-π, π])."""
+        return float(wrap_angle(deg2rad(self.observer.course_deg)))
+
+    def initial_target_state(self) -> NDArray[np.float64]:
+        """True initial target state ``[x, y, vx, vy]`` (km, km/s), shape (4,).
+
+        A static target gets zero velocity; its filter state is the first two
+        entries (``initial_target_state()[:motion().ndim]``).
+        """
+        x, y = self.target.position_km
+        vx, vy = (0.0, 0.0) if self.is_static else self.target.velocity_km_s
+        return np.array([x, y, vx, vy], dtype=float)
+
+    def prior_cov(self) -> NDArray[np.float64]:
+        """Initial covariance P0 (n, n) for the filter's state: n = 2 (static) or 4 (CV).
+
+        Diagonal: position std² (km²), then velocity std² (km²/s²).
+        """
+        p = self.filter.position_std_km**2
+        if self.is_static:
+            return np.diag([p, p])
+        v = self.filter.velocity_std_km_s**2
+        return np.diag([p, p, v, v])
+
+    def threat_d_lim_km(self) -> NDArray[np.float64]:
+        """Per-threat d_lim (km), shape (L,): the threat's own value or ``reward.d_lim_km``."""
+        d = self.reward.d_lim_km
+        return np.array(
+            [d if t.d_lim_km is None else t.d_lim_km for t in self.threats], dtype=float
+        )
+
+    def threat_field(self) -> ThreatField:
+        """The threats as a :class:`bearingsonly.threats.ThreatField` (L may be 0)."""
+        from bearingsonly.threats import ThreatField  # lazy: config must import without it
+
+        centres = np.array([t.position_km for t in self.threats], dtype=float).reshape(-1, 2)
+        keepout = np.array([t.keepout_km for t in self.threats], dtype=float)
+        return ThreatField(centres=centres, d_lim=self.threat_d_lim_km(), keepout=keepout)
+
+    # ---- derivation
+
+    def to_dict(self) -> dict[str, Any]:
+        """The keys that were given (defaults left out), as ``parse_scenario`` accepts them."""
+        return self.model_dump(exclude_unset=True)
+
+    def with_overrides(
+        self, overrides: Mapping[str, Any] | None = None, /, **kwargs: Any
+    ) -> Scenario:
+        """A new, re-validated scenario with some keys changed.
+
+        Parameters
+        ----------
+        overrides : mapping, optional
+            Dotted paths to new values: ``{"observer.speed_km_s": 0.2,
+            "threats[0].keepout_km": 5.0, "threats": []}``. ``None`` removes a key
+            (back to its default).
+        **kwargs
+            The same with ``__`` for the dots: ``observer__speed_km_s=0.2``.
+
+        Raises
+        ------
+        ScenarioError
+            If a path does not exist or the result is invalid.
+        """
+        changes = dict(overrides or {})
+        changes.update({k.replace("__", "."): v for k, v in kwargs.items()})
+        data = self.to_dict()
+        for path, value in changes.items():
+            _set_path(data, path, value)
+        return parse_scenario(data, source=f"{self.name} (overridden)")
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        One line for a missing or unreadable file, a TOML syntax error (with the
+        parser's message and position) or an invalid value (with its dotted key).
+    """
+    p = Path(path)
+    source = str(path)
+    try:
+        with p.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=source) from None
+    except IsADirectoryError:
+        raise ScenarioError("is a directory, not a scenario file", source=source) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read ({exc.strerror or exc})", source=source) from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"invalid TOML: not UTF-8 text ({exc.reason})", source=source) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"invalid TOML: {exc}", source=source) from None
+    return parse_scenario(data, source=source)
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<dict>") -> Scenario:
+    """Validate an in-memory scenario (the dict ``tomllib`` would produce).
+
+    Parameters
+    ----------
+    data : mapping
+        Keys as in the module docstring.
+    source : str
+        Name used at the start of error messages.
+
+    Raises
+    ------
+    ScenarioError
+        The first problems found, on one line, each with its dotted key.
+    """
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"a scenario must be a table (got {_kind(data)})", source=source)
+    try:
+        return Scenario.model_validate(dict(data))
+    except ValidationError as exc:
+        problems = [_describe(err) for err in exc.errors(include_url=False)]
+    key, reason = problems[0]
+    if len(problems) > 1:
+        rest = "; ".join(f"{k}: {r}" for k, r in problems[1:_MAX_LISTED])
+        more = len(problems) - _MAX_LISTED
+        reason = f"{reason}; {rest}" + (f" (+{more} more)" if more > 0 else "")
+    raise ScenarioError(reason, key=key, source=source)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _whole_steps(key: str, value: float, dt: float) -> None:
+    """Raise unless ``value`` is a whole number (>= 1) of steps ``dt``."""
+    n = value / dt
+    if n < 1 - _STEP_RTOL:
+        raise _Problem(key, f"must be >= dt_s = {dt!r} (got {value!r})")
+    if abs(n - round(n)) > _STEP_RTOL * max(1.0, n):
+        raise _Problem(
+            key, f"must be a whole number of steps of dt_s = {dt!r} (got {value!r} = {n:.6g} steps)"
+        )
+
+
+def _kind(value: Any) -> str:
+    """TOML's name for the type of a value."""
+    names = {
+        bool: "boolean", int: "integer", float: "float", str: "string",
+        dict: "table", list: "array", tuple: "array", type(None): "nothing",
+    }
+    return names.get(type(value), type(value).__name__)
+
+
+def _show(value: Any) -> str:
+    """A short, single-line rendering of an offending value."""
+    text = str(value) if isinstance(value, float) and not math.isfinite(value) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _path(loc: tuple[Any, ...] | list[Any]) -> str:
+    """``("threats", 1, "position_km")`` -> ``"threats[1].position_km"``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+_OPS = {
+    "greater_than": ("gt", ">"),
+    "greater_than_equal": ("ge", ">="),
+    "less_than": ("lt", "<"),
+    "less_than_equal": ("le", "<="),
+}
+
+_TYPE_WORDS = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "string_type": "a string",
+    "model_type": "a table",
+    "dict_type": "a table",
+    "tuple_type": "an array",
+    "list_type": "an array",
+}
+
+
+def _describe(err: Mapping[str, Any]) -> tuple[str, str]:
+    """One pydantic error -> (dotted key, reason)."""
+    loc = tuple(err.get("loc", ()))
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    value = err.get("input")
+    key = _path(loc)
+    if kind == "value_error" and isinstance(ctx.get("error"), _Problem):
+        problem = ctx["error"]
+        sep = "" if problem.key.startswith("[") or not key else "."
+        return key + sep + problem.key, problem.reason
+    if kind == "missing":
+        return key, "required key missing"
+    if kind == "extra_forbidden":
+        return key, "unknown key" + _suggest(loc)
+    if kind == "finite_number":
+        return key, f"must be a finite number (got {_show(value)})"
+    if kind in _OPS:
+        name, op = _OPS[kind]
+        return key, f"must be {op} {_num(ctx.get(name))} (got {_show(value)})"
+    if kind in _TYPE_WORDS:
+        return key, f"must be {_TYPE_WORDS[kind]} (got {_kind(value)} {_show(value)})"
+    if kind == "literal_error":
+        return key, f"must be one of {ctx.get('expected')} (got {_show(value)})"
+    if kind == "string_pattern_mismatch":
+        return key, f"must use only letters, digits, '_', '-', '.' (got {_show(value)})"
+    msg = str(err.get("msg", kind))
+    msg = msg.removeprefix("Value error, ")
+    return key, msg
+
+
+def _suggest(loc: tuple[Any, ...]) -> str:
+    """`` (did you mean 'x'?)`` or the list of valid keys, for an unknown key."""
+    parent = [p for p in loc[:-1] if not isinstance(p, int)]
+    model = Scenario if not parent else _SECTIONS.get(str(parent[0]))
+    if model is None or not loc:
+        return ""
+    valid = list(model.model_fields)
+    close = difflib.get_close_matches(str(loc[-1]), valid, n=1)
+    if close:
+        return f" (did you mean '{close[0]}'?)"
+    return " (valid keys: " + ", ".join(valid) + ")"
+
+
+_TOKEN = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+def _set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    """Set ``data[a][b][i]...`` from a dotted path such as ``threats[0].keepout_km``."""
+    steps: list[str | int] = []
+    for token in path.split("."):
+        m = _TOKEN.match(token)
+        if m is None:
+            raise ScenarioError("not a valid key path", key=path, source="with_overrides")
+        steps.append(m.group(1))
+        steps.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    node: Any = data
+    for here, nxt in itertools.pairwise(steps):
+        if isinstance(here, int):
+            if not isinstance(node, list) or here >= len(node):
+                raise ScenarioError("index out of range", key=path, source="with_overrides")
+            node = node[here]
+        else:
+            if here not in node or node[here] is None:
+                node[here] = [] if isinstance(nxt, int) else {}
+            elif isinstance(node[here], tuple):
+                node[here] = list(node[here])
+            node = node[here]
+    last = steps[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise ScenarioError("index out of range", key=path, source="with_overrides")
+        node[last] = value
+    elif value is None:
+        node.pop(last, None)
+    else:
+        node[last] = value
+
+
+def _num(bound: Any) -> str:
+    """A bound as the user would write it: ``0`` rather than ``0.0``."""
+    return f"{bound:g}" if isinstance(bound, int | float) else str(bound)

@@ -1,0 +1,572 @@
+"""Tests of the scenario schema and loader (bearingsonly.config)."""
+
+from __future__ import annotations
+
+import copy
+import math
+import pickle
+import tomllib
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from bearingsonly.config import (
+    MIN_SEPARATION_KM,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+)
+from bearingsonly.models import BearingSensor, ConstantVelocity, StaticTarget
+
+# Every key, none at its default value (so that a key silently ignored would show).
+FULL_TOML = """\
+name = "scenario4"
+description = "Moving target, several threats"
+duration_s = 1800.0
+dt_s = 10.0
+
+[target]
+motion = "constant_velocity"
+position_km = [100.0, 100.0]
+velocity_km_s = [-0.01, 0.002]
+q_km2_s3 = 2e-11
+
+[observer]
+position_km = [1.0, -2.0]
+speed_km_s = 0.12
+course_deg = 30.0
+max_turn_deg = 45.0
+actions = 5
+
+[sensor]
+sigma_deg = 0.75
+
+[filter]
+position_std_km = 8.0
+velocity_std_km_s = 0.02
+q_km2_s3 = 1e-5
+init = "bearing_range"
+
+[reward]
+epsilon = 0.002
+d_lim_km = 25.0
+angle_unit = "rad"
+substeps = 6
+
+[planner]
+horizon_s = 150.0
+terminal = "none"
+replan_every_s = 30.0
+grid_points = 16
+samples = 500
+lattice_km = 0.5
+lattice_deg = 2.0
+
+[[threats]]
+position_km = [40.0, 30.0]
+keepout_km = 3.0
+
+[[threats]]
+position_km = [60.0, 80.0]
+keepout_km = 0.0
+d_lim_km = 12.0
+"""
+
+MINIMAL_TOML = """\
+name = "minimal"
+duration_s = 1800.0
+dt_s = 10.0
+[target]
+motion = "constant_velocity"
+position_km = [100.0, 100.0]
+[observer]
+position_km = [0.0, 0.0]
+"""
+
+
+def full_dict() -> dict[str, Any]:
+    return tomllib.loads(FULL_TOML)
+
+
+def minimal_dict() -> dict[str, Any]:
+    return tomllib.loads(MINIMAL_TOML)
+
+
+@pytest.fixture
+def full() -> Scenario:
+    return parse_scenario(full_dict())
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def test_full_file_every_value_read(tmp_path):
+    path = tmp_path / "scenario4.toml"
+    path.write_text(FULL_TOML)
+    s = load_scenario(path)
+    # Expected values: copied from FULL_TOML above.
+    assert s.name == "scenario4"
+    assert s.description == "Moving target, several threats"
+    assert (s.duration_s, s.dt_s) == (1800.0, 10.0)
+    t = s.target
+    assert (t.motion, t.position_km, t.velocity_km_s, t.q_km2_s3) == (
+        "constant_velocity", (100.0, 100.0), (-0.01, 0.002), 2e-11,
+    )
+    o = s.observer
+    assert (o.position_km, o.speed_km_s, o.course_deg, o.max_turn_deg, o.actions) == (
+        (1.0, -2.0), 0.12, 30.0, 45.0, 5,
+    )
+    assert s.sensor.sigma_deg == 0.75
+    f = s.filter
+    assert (f.position_std_km, f.velocity_std_km_s, f.q_km2_s3, f.init) == (
+        8.0, 0.02, 1e-5, "bearing_range",
+    )
+    r = s.reward
+    assert (r.epsilon, r.d_lim_km, r.angle_unit, r.substeps) == (0.002, 25.0, "rad", 6)
+    p = s.planner
+    assert (p.horizon_s, p.terminal, p.replan_every_s, p.grid_points, p.samples) == (
+        150.0, "none", 30.0, 16, 500,
+    )
+    assert (p.lattice_km, p.lattice_deg) == (0.5, 2.0)
+    assert len(s.threats) == 2
+    assert (s.threats[0].position_km, s.threats[0].keepout_km, s.threats[0].d_lim_km) == (
+        (40.0, 30.0), 3.0, None,
+    )
+    assert (s.threats[1].position_km, s.threats[1].keepout_km, s.threats[1].d_lim_km) == (
+        (60.0, 80.0), 0.0, 12.0,
+    )
+
+
+def _lists(x: Any) -> Any:
+    """Tuples -> lists, recursively (TOML arrays are lists, the model keeps tuples)."""
+    if isinstance(x, dict):
+        return {k: _lists(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_lists(v) for v in x]
+    return x
+
+
+def test_round_trip_through_dict(full):
+    # Two ways to the same scenario: the file, and its own dump fed back.
+    assert parse_scenario(full.to_dict()) == full
+    # The dump is the file's content, value for value.
+    assert _lists(full.to_dict()) == full_dict()
+
+
+def test_dump_matches_file_keys(full):
+    # to_dict lists exactly the keys that were given (defaults are left out).
+    dumped = full.to_dict()
+    given = full_dict()
+    assert set(dumped) == set(given)
+    for section in ("target", "observer", "sensor", "filter", "reward", "planner"):
+        assert set(dumped[section]) == set(given[section])
+    assert [set(t) for t in dumped["threats"]] == [set(t) for t in given["threats"]]
+
+
+def test_minimal_file_gets_design_defaults(tmp_path):
+    path = tmp_path / "minimal.toml"
+    path.write_text(MINIMAL_TOML)
+    s = load_scenario(path)
+    # Expected: the DESIGN defaults (§3 models, §5 reward, §6-7 planner).
+    assert s.description == ""
+    assert s.target.velocity_km_s == (0.0, 0.0)
+    assert s.target.q_km2_s3 == 1e-11
+    o = s.observer
+    assert (o.speed_km_s, o.course_deg, o.max_turn_deg, o.actions) == (0.1, 45.0, 60.0, 7)
+    assert s.sensor.sigma_deg == 0.5
+    f = s.filter
+    assert (f.position_std_km, f.velocity_std_km_s, f.q_km2_s3, f.init) == (
+        10.0, 0.01, None, "gaussian",
+    )
+    r = s.reward
+    assert (r.epsilon, r.d_lim_km, r.angle_unit, r.substeps) == (0.001, 20.0, "deg", 4)
+    p = s.planner
+    assert (p.horizon_s, p.terminal, p.replan_every_s, p.grid_points, p.samples) == (
+        120.0, "cost_to_go", 120.0, 32, 2000,
+    )
+    assert (p.lattice_km, p.lattice_deg) == (0.25, 1.0)
+    assert s.threats == ()
+
+
+def test_static_minimal_and_integers_for_floats():
+    d = minimal_dict()
+    d["target"] = {"motion": "static", "position_km": [50, 60]}  # TOML integers
+    d["duration_s"] = 600
+    s = parse_scenario(d)
+    assert s.is_static
+    assert s.target.position_km == (50.0, 60.0)
+    assert isinstance(s.duration_s, float)
+    assert s.steps == 60  # 600 / 10
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def _set(path: str, value: Any) -> Callable[[dict[str, Any]], None]:
+    """A mutation that sets ``a.b`` (or ``threats[i].b``) in a scenario dict."""
+
+    def apply(d: dict[str, Any]) -> None:
+        node: Any = d
+        *parents, last = path.split(".")
+        for part in parents:
+            if part.startswith("threats["):
+                node = node["threats"][int(part[8:-1])]
+            else:
+                node = node.setdefault(part, {})
+        if last.startswith("threats["):
+            node["threats"][int(last[8:-1])] = value
+        else:
+            node[last] = value
+
+    return apply
+
+
+def _delete(path: str) -> Callable[[dict[str, Any]], None]:
+    def apply(d: dict[str, Any]) -> None:
+        node: Any = d
+        parts = path.split(".")
+        for part in parts[:-1]:
+            node = node[part]
+        del node[parts[-1]]
+
+    return apply
+
+
+BAD_INPUTS = [
+    # (id, mutation of the full dict, key path that the message must name, reason fragment)
+    ("unknown-top", _set("foo", 1), "foo", "unknown key"),
+    ("unknown-section", _set("observer.foo", 1), "observer.foo", "unknown key"),
+    ("unknown-threat", _set("threats[1].radius_km", 1.0), "threats[1].radius_km", "unknown"),
+    ("typo-suggest", _set("observer.speed_km", 1.0), "observer.speed_km", "speed_km_s"),
+    ("missing-name", _delete("name"), "name", "required"),
+    ("missing-dt", _delete("dt_s"), "dt_s", "required"),
+    ("missing-target", _delete("target"), "target", "required"),
+    ("missing-motion", _delete("target.motion"), "target.motion", "required"),
+    ("missing-obs-pos", _delete("observer.position_km"), "observer.position_km", "required"),
+    ("missing-threat-pos", lambda d: d["threats"][0].pop("position_km"),
+     "threats[0].position_km", "required"),
+    ("type-str-float", _set("observer.speed_km_s", "0.1"), "observer.speed_km_s", "number"),
+    ("type-bool-float", _set("sensor.sigma_deg", True), "sensor.sigma_deg", "number"),
+    ("type-float-int", _set("observer.actions", 7.0), "observer.actions", "integer"),
+    ("type-section", _set("observer", 5), "observer", "table"),
+    ("type-threats", _set("threats", {"position_km": [1, 2]}), "threats", "array"),
+    ("type-vector", _set("target.position_km", 5.0), "target.position_km", "array"),
+    ("type-name", _set("name", 4), "name", "string"),
+    ("bad-name", _set("name", "a b/c"), "name", "letters"),
+    ("nan", _set("observer.speed_km_s", math.nan), "observer.speed_km_s", "finite"),
+    ("inf", _set("duration_s", math.inf), "duration_s", "finite"),
+    ("nan-in-vector", _set("target.position_km", [1.0, math.nan]),
+     "target.position_km[1]", "finite"),
+    ("dt<=0", _set("dt_s", 0.0), "dt_s", "> 0"),
+    ("duration<=0", _set("duration_s", -5.0), "duration_s", "> 0"),
+    ("speed<=0", _set("observer.speed_km_s", -1.0), "observer.speed_km_s",
+     "must be > 0 (got -1.0)"),
+    ("sigma<=0", _set("sensor.sigma_deg", 0.0), "sensor.sigma_deg", "> 0"),
+    ("turn<=0", _set("observer.max_turn_deg", 0.0), "observer.max_turn_deg", "> 0"),
+    ("turn>180", _set("observer.max_turn_deg", 181.0), "observer.max_turn_deg", "<= 180"),
+    ("actions<1", _set("observer.actions", 0), "observer.actions", ">= 1"),
+    ("std<=0", _set("filter.position_std_km", 0.0), "filter.position_std_km", "> 0"),
+    ("vstd<=0", _set("filter.velocity_std_km_s", -0.1), "filter.velocity_std_km_s", "> 0"),
+    ("epsilon<0", _set("reward.epsilon", -1e-3), "reward.epsilon", ">= 0"),
+    ("d_lim<=0", _set("reward.d_lim_km", 0.0), "reward.d_lim_km", "> 0"),
+    ("threat-d_lim<=0", _set("threats[1].d_lim_km", -1.0), "threats[1].d_lim_km", "> 0"),
+    ("keepout<0", _set("threats[1].keepout_km", -1.0), "threats[1].keepout_km", ">= 0"),
+    ("q<0", _set("target.q_km2_s3", -1e-11), "target.q_km2_s3", ">= 0"),
+    ("filter-q<0", _set("filter.q_km2_s3", -1.0), "filter.q_km2_s3", ">= 0"),
+    ("grid<1", _set("planner.grid_points", 0), "planner.grid_points", ">= 1"),
+    ("samples<grid", _set("planner.samples", 15), "planner.samples", "grid_points"),
+    ("substeps<1", _set("reward.substeps", 0), "reward.substeps", ">= 1"),
+    ("lattice<0", _set("planner.lattice_km", -0.1), "planner.lattice_km", ">= 0"),
+    ("lattice-deg>=360", _set("planner.lattice_deg", 360.0), "planner.lattice_deg", "< 360"),
+    ("horizon<dt", _set("planner.horizon_s", 5.0), "planner.horizon_s", ">= dt_s"),
+    ("horizon-fraction", _set("planner.horizon_s", 125.0), "planner.horizon_s", "whole number"),
+    ("replan-fraction", _set("planner.replan_every_s", 15.0), "planner.replan_every_s",
+     "whole number"),
+    ("replan>horizon", _set("planner.replan_every_s", 160.0), "planner.replan_every_s",
+     "<= planner.horizon_s"),
+    ("duration-fraction", _set("duration_s", 1805.0), "duration_s", "whole number"),
+    ("duration<dt", _set("duration_s", 5.0), "duration_s", ">= dt_s"),
+    ("motion-name", _set("target.motion", "cv"), "target.motion", "constant_velocity"),
+    ("terminal-name", _set("planner.terminal", "zero"), "planner.terminal", "cost_to_go"),
+    ("angle-unit", _set("reward.angle_unit", "grad"), "reward.angle_unit", "'deg'"),
+    ("init-name", _set("filter.init", "uniform"), "filter.init", "gaussian"),
+    ("vector-long", _set("observer.position_km", [0.0, 0.0, 0.0]), "observer.position_km",
+     "2 elements"),
+    ("vector-short", _set("threats[0].position_km", [1.0]), "threats[0].position_km",
+     "2 elements"),
+    ("vector-element", _set("target.velocity_km_s", [0.0, "a"]), "target.velocity_km_s[1]",
+     "number"),
+    ("static-velocity",
+     lambda d: d["target"].update(motion="static"), "target.velocity_km_s",
+     'not allowed when target.motion = "static"'),
+    ("static-q",
+     lambda d: (d["target"].update(motion="static"), d["target"].pop("velocity_km_s")),
+     "target.q_km2_s3", "static"),
+    ("static-filter-vstd",
+     lambda d: (d["target"].update(motion="static"), d["target"].pop("velocity_km_s"),
+                d["target"].pop("q_km2_s3"), d["filter"].pop("q_km2_s3")),
+     "filter.velocity_std_km_s", "static"),
+    ("static-filter-q",
+     lambda d: (d["target"].update(motion="static"), d["target"].pop("velocity_km_s"),
+                d["target"].pop("q_km2_s3"), d["filter"].pop("velocity_std_km_s")),
+     "filter.q_km2_s3", "static"),
+    # Observer at (1, -2); threat 1 at distance hypot(3, 4) = 5 km from (4, 2).
+    ("inside-keepout", _set("threats[1]", {"position_km": [4.0, 2.0], "keepout_km": 6.0}),
+     "threats[1]", "observer starts inside the keep-out radius (distance 5 km < 6 km)"),
+    ("on-keepout", _set("threats[1]", {"position_km": [4.0, 2.0], "keepout_km": 5.0}),
+     "threats[1]", "keep-out"),
+    ("on-threat-centre", _set("threats[0]", {"position_km": [1.0, -2.0]}),
+     "threats[0]", "threat centre"),
+    ("target-on-observer", _set("target.position_km", [1.0, -2.0 + 0.5e-3]),
+     "target.position_km", "on the observer"),
+]
+
+
+@pytest.mark.parametrize(
+    ("mutate", "key", "reason"),
+    [pytest.param(m, k, r, id=i) for i, m, k, r in BAD_INPUTS],
+)
+def test_bad_input_names_the_key(mutate, key, reason):
+    d = copy.deepcopy(full_dict())
+    mutate(d)
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d, source="bad.toml")
+    err = info.value
+    msg = str(err)
+    assert "\n" not in msg and "\r" not in msg
+    assert msg.startswith(f"bad.toml: {key}: "), msg
+    assert err.key == key
+    assert reason in msg, msg
+    assert "pydantic" not in msg and "Input should" not in msg, msg
+
+
+def test_bad_input_table_is_not_vacuous():
+    # Every mutation above must break a scenario that is otherwise valid.
+    assert parse_scenario(full_dict()).name == "scenario4"
+
+
+def test_just_outside_keepout_and_target_tolerance_are_accepted():
+    # Property: the limits are where the docstring says (distance 5 km, keep-out 5 - 1e-9).
+    d = full_dict()
+    d["threats"][1] = {"position_km": [4.0, 2.0], "keepout_km": 5.0 - 1e-9}
+    d["target"]["position_km"] = [1.0, -2.0 + 2 * MIN_SEPARATION_KM]
+    s = parse_scenario(d)
+    assert s.threats[1].keepout_km < 5.0
+
+
+def test_several_errors_stay_on_one_line():
+    d = full_dict()
+    d["dt_s"] = -1.0
+    d["observer"]["speed_km_s"] = "fast"
+    d["sensor"]["sigma_deg"] = math.nan
+    d["reward"]["epsilon"] = -1.0
+    d["planner"]["grid_points"] = 0
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(d)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert "dt_s" in msg and "observer.speed_km_s" in msg
+    assert "more)" in msg  # five problems, three listed
+
+
+def test_not_a_table():
+    with pytest.raises(ScenarioError, match="must be a table"):
+        parse_scenario([1, 2])  # type: ignore[arg-type]
+
+
+def test_missing_file(tmp_path):
+    path = tmp_path / "nope.toml"
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert "nope.toml" in msg and "not found" in msg and "\n" not in msg
+
+
+def test_directory_is_not_a_file(tmp_path):
+    with pytest.raises(ScenarioError, match="directory"):
+        load_scenario(tmp_path)
+
+
+def test_toml_syntax_error_is_one_line_with_file_name(tmp_path):
+    path = tmp_path / "scenario.toml"
+    path.write_text('name = "x"\nduration_s = = 3\n')
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert "scenario.toml" in msg and "invalid TOML" in msg
+    assert "line 2" in msg  # the parser's position is kept
+
+
+def test_not_utf8(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(ScenarioError, match="invalid TOML"):
+        load_scenario(path)
+
+
+def test_validation_error_from_file_names_file_and_key(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(FULL_TOML.replace("speed_km_s = 0.12", "speed_km_s = -1.0"))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == f"{path}: observer.speed_km_s: must be > 0 (got -1.0)"
+
+
+def test_error_pickles_with_its_fields():
+    err = ScenarioError("must be > 0 (got -1.0)", key="observer.speed_km_s", source="s.toml")
+    back = pickle.loads(pickle.dumps(err))
+    assert (back.reason, back.key, back.source, str(back)) == (
+        err.reason, err.key, err.source, str(err),
+    )
+
+
+# --------------------------------------------------------------------------- frozen
+
+
+def test_frozen(full):
+    with pytest.raises(ValidationError):
+        full.dt_s = 5.0  # type: ignore[misc]
+    with pytest.raises(ValidationError):
+        full.observer.speed_km_s = 1.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        full.threats[0] = full.threats[1]  # type: ignore[index]
+    assert isinstance(full.target.position_km, tuple)
+    # Frozen with tuple fields: hashable, so a scenario can key a cache.
+    assert hash(full) == hash(parse_scenario(full_dict()))
+
+
+# --------------------------------------------------------------------------- derived
+
+
+def test_actions_rad_seven_over_sixty():
+    s = parse_scenario(minimal_dict())
+    # Hand-computed: 7 points evenly over [-60, 60] deg are 20 deg apart.
+    expected = np.deg2rad([-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0])
+    np.testing.assert_allclose(s.actions_rad(), expected, rtol=0, atol=1e-15)  # rounding only
+    assert s.actions_rad().shape == (7,)
+
+
+@pytest.mark.parametrize(
+    ("actions", "turn", "expected_deg"),
+    [(1, 60.0, [0.0]), (2, 30.0, [-30.0, 30.0]), (3, 90.0, [-90.0, 0.0, 90.0])],
+)
+def test_actions_rad_small_sets(actions, turn, expected_deg):
+    s = parse_scenario(minimal_dict()).with_overrides(
+        observer__actions=actions, observer__max_turn_deg=turn
+    )
+    # Hand-computed linspace over ±turn (A = 1 is the straight course only).
+    np.testing.assert_allclose(s.actions_rad(), np.deg2rad(expected_deg), atol=1e-15)
+
+
+def test_step_counts(full):
+    s = parse_scenario(minimal_dict())
+    # 1800 s / 10 s = 180; 120 s / 10 s = 12 (the paper's T).
+    assert (s.steps, s.horizon_steps, s.replan_steps) == (180, 12, 12)
+    # FULL_TOML: horizon 150 s = 15 steps, re-plan 30 s = 3 steps.
+    assert (full.horizon_steps, full.replan_steps) == (15, 3)
+    every_step = s.with_overrides({"planner.replan_every_s": 10.0})
+    assert every_step.replan_steps == 1
+
+
+def test_whole_steps_tolerate_rounding():
+    # 0.3 / 0.1 = 2.9999999999999996 in binary floating point: still 3 steps.
+    d = minimal_dict()
+    d.update(duration_s=0.3, dt_s=0.1)
+    d["planner"] = {"horizon_s": 0.3, "replan_every_s": 0.1}
+    s = parse_scenario(d)
+    assert (s.steps, s.horizon_steps, s.replan_steps) == (3, 3, 1)
+
+
+def test_motion_models(full):
+    m = full.motion()
+    assert isinstance(m, ConstantVelocity)
+    assert (m.dt, m.q) == (10.0, 2e-11)  # from FULL_TOML
+    fm = full.filter_motion()
+    assert isinstance(fm, ConstantVelocity)
+    assert (fm.dt, fm.q) == (10.0, 1e-5)  # the filter's own q
+    s = parse_scenario(minimal_dict())
+    assert s.filter_motion() == s.motion() == ConstantVelocity(dt=10.0, q=1e-11)  # default q
+    static = s.with_overrides({"target.motion": "static"})
+    assert isinstance(static.motion(), StaticTarget)
+    assert isinstance(static.filter_motion(), StaticTarget)
+
+
+def test_sensor_in_radians(full):
+    s = parse_scenario(minimal_dict())
+    sensor = s.sensor()
+    assert isinstance(sensor, BearingSensor)
+    # 0.5 deg = 0.5 * pi / 180 rad (analytic); rounding only.
+    assert sensor.sigma == pytest.approx(0.5 * math.pi / 180.0, rel=1e-15)
+    assert s.sensor.sigma_deg == 0.5  # the section is still the number from the file
+    assert full.sensor_model() == full.sensor() == BearingSensor(sigma=math.radians(0.75))
+
+
+def test_prior_cov_and_initial_state(full):
+    s = parse_scenario(minimal_dict())
+    # DESIGN §3 defaults: std 10 km, 0.01 km/s -> diag(100, 100, 1e-4, 1e-4); exact up to
+    # the rounding of 0.01**2.
+    np.testing.assert_allclose(s.prior_cov(), np.diag([100.0, 100.0, 1e-4, 1e-4]), rtol=1e-15)
+    assert s.prior_cov().shape == (s.filter_motion().ndim,) * 2
+    np.testing.assert_array_equal(s.initial_target_state(), [100.0, 100.0, 0.0, 0.0])
+    # FULL_TOML: std 8 km, 0.02 km/s; state from [target].
+    np.testing.assert_allclose(full.prior_cov(), np.diag([64.0, 64.0, 4e-4, 4e-4]), rtol=1e-15)
+    np.testing.assert_array_equal(full.initial_target_state(), [100.0, 100.0, -0.01, 0.002])
+    static = s.with_overrides({"target.motion": "static"})
+    np.testing.assert_array_equal(static.prior_cov(), np.diag([100.0, 100.0]))
+    np.testing.assert_array_equal(static.initial_target_state(), [100.0, 100.0, 0.0, 0.0])
+
+
+def test_observer_helpers(full):
+    np.testing.assert_array_equal(full.observer_position(), [1.0, -2.0])
+    assert full.observer_course() == pytest.approx(math.radians(30.0), rel=1e-15)
+    # 270 deg counter-clockwise from east wraps to -90 deg (into (-pi, pi]).
+    turned = full.with_overrides({"observer.course_deg": 270.0})
+    assert turned.observer_course() == pytest.approx(-math.pi / 2, rel=1e-15)
+
+
+def test_threat_field(full):
+    pytest.importorskip("bearingsonly.threats")
+    field = full.threat_field()
+    np.testing.assert_array_equal(field.centres, [[40.0, 30.0], [60.0, 80.0]])
+    # Threat 0 inherits reward.d_lim_km = 25; threat 1 overrides it with 12 (FULL_TOML).
+    np.testing.assert_array_equal(field.d_lim, [25.0, 12.0])
+    np.testing.assert_array_equal(field.keepout, [3.0, 0.0])
+    empty = parse_scenario(minimal_dict()).threat_field()
+    assert empty.centres.shape == (0, 2) and empty.d_lim.shape == (0,)
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def test_with_overrides(full):
+    s = full.with_overrides(
+        {"threats[0].keepout_km": 1.0, "planner.terminal": "cost_to_go"},
+        observer__speed_km_s=0.2,
+    )
+    assert s.observer.speed_km_s == 0.2
+    assert s.threats[0].keepout_km == 1.0
+    assert s.planner.terminal == "cost_to_go"
+    assert s.observer.course_deg == full.observer.course_deg  # untouched keys survive
+    assert full.observer.speed_km_s == 0.12  # the original is unchanged
+    # None removes a key: back to its default.
+    assert full.with_overrides({"filter.q_km2_s3": None}).filter_motion().q == 2e-11
+    assert full.with_overrides(threats=[]).threats == ()
+    # A section absent from the source is created.
+    m = parse_scenario(minimal_dict()).with_overrides({"reward.epsilon": 0.0})
+    assert m.reward.epsilon == 0.0
+
+
+def test_with_overrides_validates(full):
+    with pytest.raises(ScenarioError, match=r"observer\.speed_km_s: must be > 0"):
+        full.with_overrides(observer__speed_km_s=0.0)
+    with pytest.raises(ScenarioError, match="index out of range"):
+        full.with_overrides({"threats[5].keepout_km": 1.0})
+    with pytest.raises(ScenarioError, match="not a valid key path"):
+        full.with_overrides({"observer..speed": 1.0})
+    with pytest.raises(ScenarioError, match="unknown key"):
+        full.with_overrides({"observer.sped_km_s": 1.0})
