@@ -1,0 +1,323 @@
+"""Tests for the stage reward (19), (21)-(23) and the terminal reward (DESIGN §5).
+
+Reference: for a straight relative path past a point (perpendicular distance d,
+along-track coordinate s, θ(s) = atan(s/d), r² = d² + s²),
+
+    ∫ |dθ| / r² = ∫ d / (d² + s²)² ds = F(s1) - F(s0),
+    F(s) = atan(s/d) / (2 d²) + s / (2 d (d² + s²))
+
+(substitute s = d tan φ: the integrand becomes cos²φ / d² dφ). Within a leg the relative
+path is straight whenever the observer flies a straight leg and the target has constant
+velocity, so this closed form is exact for every stage reward.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bearingsonly.reward import (
+    RewardModel,
+    accumulated_information,
+    accumulated_threat_cost,
+    information_rate_perpendicular,
+    stage_reward,
+    terminal_reward,
+)
+from bearingsonly.threats import ThreatField
+from bearingsonly.units import bearing
+
+SIGMA = np.deg2rad(0.5)  # paper section 7
+DEG_PER_RAD = 180.0 / np.pi
+
+
+def closed_form(d: float, s0: float, s1: float) -> float:
+    """∫_{s0}^{s1} d / (d² + s²)² ds (module docstring), rad km^-2."""
+
+    def F(s: float) -> float:
+        return np.arctan(s / d) / (2 * d * d) + s / (2 * d * (d * d + s * s))
+
+    return F(s1) - F(s0)
+
+
+def east_leg(model: RewardModel, d: float, s0: float, length: float, speed: float = 0.1):
+    """Observer at (s0, 0) flying east (course 0) for `length` km past a static target
+    at (0, d)."""
+    return stage_reward(model, [s0, 0.0], 0.0, speed, length / speed, [0.0, d], [0.0, 0.0])
+
+
+# ------------------------------------------------------------------ information term
+
+
+def test_perpendicular_flight_matches_closed_form():
+    # Start abeam at range 10 km and fly 1 km perpendicular to the line of sight.
+    # Leading quadrature error (midpoint rule in s with exact Δθ, derived from
+    # ∫ h(s)(k(s) - k(m)) ds with h = d/(d²+s²), k = 1/(d²+s²), near s = 0):
+    #   rel. error ≈ +(L / (S d))² / 12  = 2.0e-7 for L = 1, d = 10, S = 64.
+    m = RewardModel(sigma=SIGMA, angle_unit="rad", substeps=64)
+    exact = closed_form(10.0, 0.0, 1.0) / SIGMA**2
+    np.testing.assert_allclose(east_leg(m, 10.0, 0.0, 1.0).information, exact, rtol=5e-7)
+
+
+def test_error_at_four_substeps_and_second_order_convergence():
+    # Error at the default S = 4 (measured; the leading term (L/(S d))²/12 of the test
+    # above predicts 5.2e-5 and 2.6e-7):
+    #   * 1 km leg starting abeam at 10 km:  +5.06e-5 relative,
+    #   * 1 km leg abeam at 141 km (paper geometry, 10 s at 0.1 km/s): +2.6e-7,
+    #   * 4 km leg passing 1 km from the target (s = -2 .. 2): -3.5 % (a worst case far
+    #     closer than the planner's legs ever come).
+    def rel_err(d, s0, length, S):
+        m = RewardModel(sigma=SIGMA, angle_unit="rad", substeps=S)
+        exact = closed_form(d, s0, s0 + length) / SIGMA**2
+        return (east_leg(m, d, s0, length).information - exact) / exact
+
+    for d in (10.0, 141.0):
+        predicted = (1.0 / (4 * d)) ** 2 / 12
+        # Higher-order terms are O((L/d)²) relative to the leading one: 5 % margin.
+        np.testing.assert_allclose(rel_err(d, 0.0, 1.0, 4), predicted, rtol=0.05)
+    assert abs(rel_err(1.0, -2.0, 4.0, 4)) < 0.04
+    # Second order: halving the sub-step divides the error by ~4 once asymptotic.
+    errs = np.array([rel_err(1.0, -2.0, 4.0, S) for S in (8, 16, 32, 64)])
+    ratios = errs[:-1] / errs[1:]
+    np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+
+
+def test_small_perpendicular_step_equals_rate_times_dt():
+    # Series of the closed form from s = 0: (1/r²)[x - (2/3) x³ + O(x⁵)], x = L/r, so one
+    # small step equals v dt / r³ (the perpendicular rate) times (1 - (2/3) x²); the
+    # quadrature adds its leading error + x² / (12 S²) (see the tests above). What is
+    # left is O(x⁴) = 1e-12 relative for x = 1e-3.
+    m = RewardModel(sigma=SIGMA)  # degrees
+    r, v, dt = 100.0, 0.1, 1.0
+    got = stage_reward(m, [0.0, 0.0], 0.0, v, dt, [0.0, r], [0.0, 0.0]).information
+    rate = information_rate_perpendicular(m, [0.0, 0.0], [0.0, r], v)
+    x, S = v * dt / r, m.substeps
+    expected = rate * dt * (1 - 2 / 3 * x * x + x * x / (12 * S * S))
+    np.testing.assert_allclose(got, expected, rtol=1e-11)
+
+
+def test_radial_flight_gives_no_information():
+    m = RewardModel(sigma=SIGMA)
+    # Flying straight at a target due east: the relative vector keeps its direction,
+    # u x w = 0 exactly (sin(0) = 0), so the information is exactly 0.
+    r = stage_reward(m, [0.0, 0.0], 0.0, 0.1, 10.0, [50.0, 0.0], [0.0, 0.0])
+    assert r.information == 0.0
+    # Away from it (sin(π) = 1.2e-16) or towards a target due north (cos(π/2) = 6e-17):
+    # only rounding-level information remains; the perpendicular value for these legs is
+    # ~1.8e-3, so 1e-16 is 13 orders below.
+    for course, target in ((np.pi, [50.0, 0.0]), (np.pi / 2, [0.0, 50.0])):
+        r = stage_reward(m, [0.0, 0.0], course, 0.1, 10.0, target, [0.0, 0.0])
+        assert abs(r.information) < 1e-16
+
+
+def test_angle_unit_relation():
+    # (1/σ_u²) ∫ |θ̇_u| / r² with θ_u = s θ_rad, σ_u = s σ_rad gives 1/s times the radian
+    # value: info_rad = info_deg * (π/180) / (π/180)² = info_deg * 180/π.
+    # Both use identical arithmetic except one coefficient: rtol 1e-13.
+    threats = ThreatField(centres=[[0.0, 5.0]], d_lim=20.0, keepout=0.0)
+    deg = RewardModel(sigma=SIGMA, angle_unit="deg", threats=threats)
+    rad = RewardModel(sigma=SIGMA, angle_unit="rad", threats=threats)
+    args = ([1.0, 2.0], 0.3, 0.1, 10.0, [30.0, 40.0], [0.01, -0.005])
+    a, b = stage_reward(deg, *args), stage_reward(rad, *args)
+    np.testing.assert_allclose(b.information, a.information * DEG_PER_RAD, rtol=1e-13)
+    # The threat term has no angle in it.
+    assert a.threat == b.threat and a.threat > 0
+
+
+def test_degrees_give_the_paper_magnitudes():
+    # Paper geometry: observer at the origin, target at (100, 100) km (r = 141.4 km),
+    # σ = 0.5°, one 10 s step at 0.1 km/s across the line of sight. Hand computation in
+    # degrees: (v dt / r) * (180/π) / (0.25 r²) = 1 * 57.2958 / (0.25 * 141.42³) = 8.1e-5.
+    m = RewardModel(sigma=SIGMA)
+    course = np.arctan2(1.0, -1.0)  # perpendicular to the line of sight (1, 1)
+    r = stage_reward(m, [0.0, 0.0], course, 0.1, 10.0, [100.0, 100.0], [0.0, 0.0])
+    hand = 1.0 / np.hypot(100, 100) * DEG_PER_RAD / (0.25 * np.hypot(100, 100) ** 2)
+    np.testing.assert_allclose(r.information, hand, rtol=1e-4)  # (2/3)(1/141)² series term
+
+
+def test_bearing_straddling_pi_equals_mirrored_case():
+    # Target due south: the bearing (2) jumps from +π to -π during the leg; the mirrored
+    # case due north has no wrap. Mirror symmetry y -> -y makes them equal; the
+    # atan2(|u x w|, u.w) form has no wrapping, so they agree to rounding (1e-13).
+    m = RewardModel(sigma=SIGMA, angle_unit="rad")
+    south = stage_reward(m, [-0.5, 0.0], 0.0, 0.1, 10.0, [0.0, -50.0], [0.0, 0.0])
+    north = stage_reward(m, [-0.5, 0.0], 0.0, 0.1, 10.0, [0.0, 50.0], [0.0, 0.0])
+    b0 = bearing([0.0, -50.0], [-0.5, 0.0])
+    b1 = bearing([0.0, -50.0], [0.5, 0.0])
+    assert b0 > 3.1 and b1 < -3.1  # the leg really straddles ±π
+    np.testing.assert_allclose(south.information, north.information, rtol=1e-13)
+    # And both equal the closed form (symmetric pass at 50 km, S = 4 error ~ 1e-6).
+    exact = closed_form(50.0, -0.5, 0.5) / SIGMA**2
+    np.testing.assert_allclose(south.information, exact, rtol=1e-5)
+    # Flying west instead (course π) gives the same amount.
+    west = stage_reward(m, [0.5, 0.0], np.pi, 0.1, 10.0, [0.0, -50.0], [0.0, 0.0])
+    np.testing.assert_allclose(west.information, south.information, rtol=1e-12)
+
+
+def test_only_relative_motion_matters():
+    m = RewardModel(sigma=SIGMA)
+    # Observer east at 0.1 km/s past a static target == static observer, target moving
+    # west at 0.1 km/s: the relative displacement is the same (-1, 0) km in both, computed
+    # with the same operations -> equal to rounding.
+    a = stage_reward(m, [0.0, 0.0], 0.0, 0.1, 10.0, [3.0, 20.0], [0.0, 0.0])
+    b = stage_reward(m, [0.0, 0.0], 0.0, 0.0, 10.0, [3.0, 20.0], [-0.1, 0.0])
+    np.testing.assert_allclose(a.information, b.information, rtol=1e-14)
+    # Target escorting the observer (same velocity): no relative motion, no information.
+    c = stage_reward(m, [0.0, 0.0], 0.0, 0.1, 10.0, [3.0, 20.0], [0.1, 0.0])
+    assert c.information == 0.0
+
+
+def test_leg_over_the_target_is_finite():
+    # The relative path passes through the target at a sub-step midpoint: r is floored
+    # (documented), the reward is large but finite and positive.
+    m = RewardModel(sigma=SIGMA, substeps=4)
+    r = stage_reward(m, [-0.125, 0.0], 0.0, 0.1, 10.0, [0.0, 0.0], [0.0, 0.0])
+    assert np.isfinite(r.information) and r.information > 0
+
+
+# ------------------------------------------------------------------------ threat term
+
+
+def test_threat_term_matches_closed_form():
+    # Straight leg y = 0 from s = -2 to 2 km past a threat at (0, 3), inside d_lim:
+    # ε ∫ V dτ = (ε / v) ∫ ds / sqrt(9 + s²) = (ε / v) [asinh(2/3) - asinh(-2/3)].
+    threats = ThreatField(centres=[[0.0, 3.0]], d_lim=20.0, keepout=0.0)
+    exact = 0.001 / 0.1 * 2 * np.arcsinh(2.0 / 3.0)
+
+    def threat(S):
+        m = RewardModel(sigma=SIGMA, substeps=S, threats=threats)
+        return stage_reward(m, [-2.0, 0.0], 0.0, 0.1, 40.0, [0.0, 100.0], [0.0, 0.0]).threat
+
+    # Midpoint rule: second order; measured +2.9e-3 at S = 4, 1.1e-5 at S = 64.
+    np.testing.assert_allclose(threat(64), exact, rtol=2e-5)
+    errs = np.array([threat(S) - exact for S in (8, 16, 32, 64)])
+    np.testing.assert_allclose(errs[:-1] / errs[1:], 4.0, rtol=0.05)
+
+
+def test_threat_term_far_from_threat_is_eps_v_dt():
+    # A 0.1 km leg 15 km from the threat: V varies by < 1 % along it, so ε ∫ V dτ equals
+    # ε V(mid) dt to O((0.1/15)²) relative (midpoint rule, V'' ~ V / d²).
+    threats = ThreatField(centres=[[0.0, 15.0]], d_lim=20.0, keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.001, threats=threats)
+    r = stage_reward(m, [-0.05, 0.0], 0.0, 0.1, 1.0, [50.0, 0.0], [0.0, 0.0])
+    np.testing.assert_allclose(r.threat, 0.001 * (1 / 15.0) * 1.0, rtol=1e-4)
+    # Beyond d_lim the threat costs nothing.
+    r = stage_reward(m, [0.0, -10.0], 0.0, 0.1, 10.0, [50.0, 0.0], [0.0, 0.0])
+    assert r.threat == 0.0
+    np.testing.assert_allclose(r.total, r.information, rtol=0)
+
+
+# --------------------------------------------------------------------- broadcasting
+
+
+def test_broadcasting_equals_per_element_loop():
+    rng = np.random.default_rng(11)
+    threats = ThreatField(centres=[[5.0, 5.0], [20.0, -3.0]], d_lim=[20.0, 10.0], keepout=0.0)
+    m = RewardModel(sigma=SIGMA, threats=threats)
+    B, N = 5, 6
+    obs = rng.uniform(-5, 15, (B, 1, 2))
+    course = rng.uniform(-np.pi, np.pi, (B, 1))
+    tgt = rng.uniform(30, 60, (1, N, 2))
+    tv = rng.normal(0, 0.01, (1, N, 2))
+    r = stage_reward(m, obs, course, 0.1, 10.0, tgt, tv)
+    assert r.information.shape == (B, N)
+    assert r.threat.shape == (B, 1)
+    assert r.total.shape == (B, N)
+    for b in range(B):
+        for n in range(N):
+            e = stage_reward(m, obs[b, 0], course[b, 0], 0.1, 10.0, tgt[0, n], tv[0, n])
+            assert np.shape(e.information) == ()
+            # Same elementwise operations: equal to rounding.
+            np.testing.assert_allclose(r.information[b, n], e.information, rtol=1e-13)
+            np.testing.assert_allclose(r.threat[b, 0], e.threat, rtol=1e-13)
+    assert np.all(r.threat > 0)  # the draw really exercises the threat term
+
+
+# ------------------------------------------------------------------- terminal reward
+
+
+def test_information_rate_perpendicular_formula():
+    # Hand formula in degrees: (v / r) * (180/π) / (σ_deg² r²), σ_deg = 0.5.
+    m = RewardModel(sigma=SIGMA)
+    r, v = 40.0, 0.1
+    rate = information_rate_perpendicular(m, [1.0, 2.0], [1.0 + 24.0, 2.0 + 32.0], v)
+    np.testing.assert_allclose(rate, v / r * DEG_PER_RAD / (0.25 * r * r), rtol=1e-13)
+
+
+def test_terminal_reward_scaling():
+    m = RewardModel(sigma=SIGMA)
+    obs = np.zeros(2)
+    # Range r and 2r along the same line: J_N ratio 2³ = 8 (v / (σ² r³) T).
+    j1 = terminal_reward(m, obs, [30.0, 40.0], 0.1, 600.0)
+    j2 = terminal_reward(m, obs, [60.0, 80.0], 0.1, 600.0)
+    np.testing.assert_allclose(j1 / j2, 8.0, rtol=1e-13)
+    # Linear in the remaining time, zero with none left; broadcasts over times.
+    jt = terminal_reward(m, obs, [30.0, 40.0], 0.1, np.array([0.0, 600.0, 1200.0]))
+    np.testing.assert_allclose(jt, [0.0, j1, 2 * j1], rtol=1e-13)
+    # Equals the perpendicular rate times the remaining time (its definition).
+    rate = information_rate_perpendicular(m, obs, [30.0, 40.0], 0.1)
+    np.testing.assert_allclose(j1, rate * 600.0, rtol=1e-15)
+
+
+# ------------------------------------------------------------- along trajectories
+
+
+def test_accumulated_information_matches_stage_rewards():
+    # Two ways to the same number: a straight observer path and a constant-velocity
+    # target sampled at the step times, integrated per step, equals the stage reward of
+    # each step (same relative path, same quadrature) to rounding.
+    threats = ThreatField(centres=[[2.0, 3.0]], d_lim=20.0, keepout=0.0)
+    m = RewardModel(sigma=SIGMA, threats=threats)
+    K, dt, v, a = 12, 10.0, 0.1, 0.4
+    k = np.arange(K + 1)[:, None]
+    obs_path = np.array([0.0, 0.0]) + k * v * dt * np.array([np.cos(a), np.sin(a)])
+    tv = np.array([-0.01, 0.002])
+    tgt_path = np.array([40.0, 30.0]) + k * dt * tv
+    info = accumulated_information(m, obs_path, tgt_path)
+    cost = accumulated_threat_cost(m, obs_path, dt)
+    assert info.shape == cost.shape == (K,)
+    ref = stage_reward(m, obs_path[:-1], a, v, dt, tgt_path[:-1], tv)
+    np.testing.assert_allclose(info, ref.information, rtol=1e-12)
+    np.testing.assert_allclose(cost, ref.threat, rtol=1e-12)
+    # Leading batch axes broadcast: (2, K+1, 2) observer paths against one target path.
+    both = accumulated_information(m, np.stack([obs_path, obs_path[::-1]]), tgt_path)
+    assert both.shape == (2, K)
+    np.testing.assert_allclose(both[0], info, rtol=0)
+
+
+def test_accumulated_information_static_target_closed_form():
+    # Observer flying east past a static target at (0, 20): sum over steps equals the
+    # closed form over the whole path (20 km pass, 1 km steps: error ~ (1/(4*20))²/12).
+    m = RewardModel(sigma=SIGMA, angle_unit="rad")
+    s = np.linspace(-6.0, 6.0, 13)
+    obs_path = np.stack([s, np.zeros_like(s)], axis=-1)
+    info = accumulated_information(m, obs_path, np.array([[0.0, 20.0]]))
+    np.testing.assert_allclose(info.sum(), closed_form(20.0, -6.0, 6.0) / SIGMA**2, rtol=2e-5)
+
+
+# ---------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"sigma": 0.0}, "sigma"),
+        ({"sigma": SIGMA, "epsilon": -1.0}, "epsilon"),
+        ({"sigma": SIGMA, "angle_unit": "grad"}, "angle_unit"),
+        ({"sigma": SIGMA, "substeps": 0}, "substeps"),
+        ({"sigma": SIGMA, "substeps": 2.5}, "substeps"),
+    ],
+)
+def test_reward_model_rejects_bad_config(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        RewardModel(**kwargs)
+
+
+def test_reward_model_defaults():
+    m = RewardModel(sigma=SIGMA)
+    assert m.angle_unit == "deg" and m.epsilon == 0.001 and m.substeps == 4
+    assert m.threats == ThreatField.empty()
+    assert "deg" in m.unit_system and "km" in m.unit_system
+    # ∫|dθ| in rad becomes degrees times 180/π, then divides by σ_deg² = 0.25 deg²:
+    # coefficient (180/π) / 0.25 = 229.18 per rad km^-2 (hand).
+    np.testing.assert_allclose(m.information_coefficient, DEG_PER_RAD / 0.25, rtol=1e-13)
