@@ -7,6 +7,7 @@ target's *absolute* state (DESIGN §2: the observer enters only the measurement)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -67,13 +68,23 @@ class ConstantVelocity:
             [[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]]
         )
 
+    @cached_property
+    def noise_factor(self) -> NDArray[np.float64]:
+        """Lower Cholesky factor of Q (zeros when q = 0)."""
+        return np.linalg.cholesky(self.Q) if self.q > 0 else np.zeros((4, 4))
+
     def propagate(
         self, x: NDArray[np.float64], *, rng: np.random.Generator | None = None
     ) -> NDArray[np.float64]:
-        """One step of (1) for states ``x (..., 4)``; noise-free when ``rng`` is None."""
+        """One step of (1) for states ``x (..., 4)``; noise-free when ``rng`` is None.
+
+        The noise is ``L w`` with ``L Lᵀ = Q`` and ``w`` standard normal (one draw
+        of shape ``(..., 4)``), not ``rng.multivariate_normal``, which factorises
+        Q again on every call.
+        """
         out = x @ self.F.T
         if rng is not None and self.q > 0:
-            out = out + rng.multivariate_normal(np.zeros(4), self.Q, size=x.shape[:-1])
+            out += rng.standard_normal(out.shape) @ self.noise_factor.T
         return out
 
 

@@ -1,0 +1,134 @@
+"""The tree of observer nodes over a planning horizon, with optional lattice merging.
+
+A node is an observer (position, course) at a step of the horizon. Each of the
+``A`` actions (course changes) leads to a child one step of (27) later. The full
+tree has ``A^H`` leaves (7¹² for the paper's T = 120 s), so nodes whose position
+falls in the same ``lattice_km`` cell and whose course falls in the same
+``lattice_deg`` bin are merged into one node (DESIGN §7). The representative of a
+merged node is the first child that reached it (a deterministic choice). With
+``lattice_km = 0`` nothing merges and the tree is exact.
+
+Courses are an exact lattice already when the action set is evenly spread
+(course = initial course + multiples of the action spacing), so merging only ever
+moves positions, by at most half a cell diagonal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bearingsonly.models.observer import observer_step
+from bearingsonly.threats import ThreatField, leg_feasible
+from bearingsonly.units import wrap_angle
+
+__all__ = ["Level", "build_tree"]
+
+
+@dataclass(frozen=True)
+class Level:
+    """Nodes of one step of the horizon.
+
+    Attributes
+    ----------
+    position : ndarray, shape (P, 2)
+        Node positions (km).
+    course : ndarray, shape (P,)
+        Course held on the leg that reached the node (rad).
+    children : ndarray of int, shape (P, A)
+        Index of each action's child in the next level, ``-1`` where the leg is
+        infeasible (it enters a keep-out radius). Empty ``(P, 0)`` at the last level.
+    """
+
+    position: NDArray[np.float64]
+    course: NDArray[np.float64]
+    children: NDArray[np.int64]
+
+    @property
+    def size(self) -> int:
+        return int(self.course.shape[0])
+
+
+def _merge_keys(
+    position: NDArray[np.float64],
+    course: NDArray[np.float64],
+    lattice_km: float,
+    lattice_deg: float,
+) -> NDArray[np.int64]:
+    ix = np.rint(position[:, 0] / lattice_km).astype(np.int64)
+    iy = np.rint(position[:, 1] / lattice_km).astype(np.int64)
+    nc = max(1, round(360.0 / lattice_deg))
+    ic = np.rint(np.mod(np.rad2deg(course), 360.0) / lattice_deg).astype(np.int64) % nc
+    ix -= ix.min()
+    iy -= iy.min()
+    ny = int(iy.max()) + 1
+    return (ix * ny + iy) * nc + ic
+
+
+def build_tree(
+    observer_xy: NDArray[np.float64],
+    course: float,
+    actions: NDArray[np.float64],
+    speed: float,
+    dt: float,
+    horizon: int,
+    threats: ThreatField,
+    *,
+    lattice_km: float = 0.0,
+    lattice_deg: float = 1.0,
+) -> list[Level]:
+    """Expand the observer tree ``horizon`` steps from ``(observer_xy, course)``.
+
+    Parameters
+    ----------
+    observer_xy : ndarray, shape (2,)
+        Observer position at the decision (km).
+    course : float
+        Current course (rad, counter-clockwise from +x).
+    actions : ndarray, shape (A,)
+        Course changes (rad).
+    speed, dt : float
+        Observer speed (km/s) and step (s).
+    horizon : int
+        Number of steps H (≥ 1).
+    threats : ThreatField
+        Keep-out radii make legs infeasible (children ``-1``).
+    lattice_km, lattice_deg : float
+        Merge cell size; ``lattice_km = 0`` keeps the exact tree.
+
+    Returns
+    -------
+    list of Level, length H + 1
+        ``levels[0]`` is the root alone.
+    """
+    levels: list[Level] = []
+    pos = np.asarray(observer_xy, dtype=float).reshape(1, 2)
+    crs = np.array([float(course)])
+    A = len(actions)
+    for _ in range(horizon):
+        child_course = wrap_angle(crs[:, None] + actions[None, :])  # (P, A)
+        child_pos = observer_step(pos[:, None, :], child_course, speed, dt)  # (P, A, 2)
+        feasible = leg_feasible(pos[:, None, :], child_pos, threats)  # (P, A)
+        flat = np.flatnonzero(feasible.ravel())
+        cand_pos = child_pos.reshape(-1, 2)[flat]
+        cand_course = child_course.ravel()[flat]
+        children = np.full(pos.shape[0] * A, -1, dtype=np.int64)
+        if flat.size and lattice_km > 0:
+            keys = _merge_keys(cand_pos, cand_course, lattice_km, lattice_deg)
+            _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+            # np.unique sorts by key; renumber by first occurrence so that node order
+            # follows the (parent, action) order, independent of the key encoding.
+            order = np.argsort(first, kind="stable")
+            rank = np.empty_like(order)
+            rank[order] = np.arange(order.size)
+            children[flat] = rank[inverse.ravel()]
+            keep = first[order]
+            cand_pos, cand_course = cand_pos[keep], cand_course[keep]
+        else:
+            children[flat] = np.arange(flat.size)
+        levels.append(Level(pos, crs, children.reshape(-1, A)))
+        pos, crs = cand_pos, cand_course
+    levels.append(Level(pos, crs, np.empty((pos.shape[0], 0), dtype=np.int64)))
+    return levels

@@ -1,0 +1,297 @@
+"""Finite-horizon MDP over observer nodes × quantized target cells, eqs. (28)–(32).
+
+State ``(n, i)``: observer node ``n`` of the horizon tree (:mod:`.lattice`) and
+target cell ``i`` of the CLVQ grid ``Γ_t`` (:mod:`bearingsonly.quantization`).
+The target chain does not depend on the observer (DESIGN §2), so one
+quantization serves every action. Backward induction (30)–(32):
+
+.. math::
+    V_H(n, j) = J_N(n, j),\\qquad
+    Q_t(n, a, i) = c_t(n, a, i) + \\sum_j P^t_{ij}\\, V_{t+1}(\\mathrm{child}(n, a), j),\\qquad
+    V_t(n, i) = \\max_{a\\ \\mathrm{feasible}} Q_t(n, a, i)
+
+and the root action ``argmax_a Σ_i p_0(i) Q_0(root, a, i)`` (DESIGN §7).
+
+Decisions the paper leaves open
+-------------------------------
+* The stage reward ``c((g, i), a, (h, j))`` of (32) is taken at the start cell:
+  ``c_t(n, a, i)`` integrates (23) along the observer leg ``n → child(n, a)`` and
+  the target's constant-velocity leg from grid point ``Γ_t(i)`` (position and
+  velocity). Making it depend on ``j`` as well would cost ``N`` times more reward
+  evaluations for a difference of one step of target motion.
+* Terminal reward ``J_N`` (DESIGN §5): ``"cost_to_go"`` (default) is the
+  perpendicular-flight information rate at the terminal node and cell times the
+  mission time left after the horizon; ``"none"`` is ``J_N = 0``.
+* Infeasible actions (legs entering a keep-out radius) are excluded from the max;
+  a node with no feasible action gets the value :data:`DEAD_END`, a large finite
+  penalty (finite so that ``0 × value`` stays 0 in the expectation).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bearingsonly.models.target import MotionModel
+from bearingsonly.planning.lattice import Level, build_tree
+from bearingsonly.quantization import Quantization, quantize_process
+from bearingsonly.reward import RewardModel, stage_reward, terminal_reward
+
+__all__ = [
+    "DEAD_END",
+    "Plan",
+    "PlanningProblem",
+    "backward_induction",
+    "expected_action_values",
+    "plan",
+    "stage_rewards",
+    "terminal_values",
+]
+
+#: Value of a node from which no action is feasible.
+DEAD_END = -1.0e9
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    """Everything the planner needs besides the belief and the observer state.
+
+    Attributes
+    ----------
+    motion : MotionModel
+        The filter's target model (the planner never sees the true one).
+    reward : RewardModel
+        Reward (23) with its threat field.
+    actions : ndarray, shape (A,)
+        Course changes (rad).
+    speed, dt : float
+        Observer speed (km/s) and step (s).
+    horizon : int
+        Steps H of a plan (the paper's T / Δt).
+    terminal : {"cost_to_go", "none"}
+    grid_points, samples : int
+        N and M of the quantization.
+    lattice_km, lattice_deg : float
+        Node merging (0 km = exact tree).
+    quantization : {"affine", "clvq"}
+        Method of :func:`bearingsonly.quantization.quantize_process`.
+    """
+
+    motion: MotionModel
+    reward: RewardModel
+    actions: NDArray[np.float64]
+    speed: float
+    dt: float
+    horizon: int
+    terminal: Literal["cost_to_go", "none"] = "cost_to_go"
+    grid_points: int = 32
+    samples: int = 2000
+    lattice_km: float = 0.25
+    lattice_deg: float = 1.0
+    quantization: Literal["affine", "clvq"] = "affine"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A solved horizon: the tree, the chain and the action values.
+
+    Attributes
+    ----------
+    levels : list of Level, length H + 1
+    quantization : Quantization
+    q_values : list of ndarray, length H
+        ``Q_t`` of shape ``(P_t, A, N)``; ``-inf`` for infeasible actions.
+    root_values : ndarray, shape (A,)
+        ``Σ_i p_0(i) Q_0(root, a, i)``.
+    timings : dict
+        Seconds spent in ``quantization``, ``tree``, ``reward``, ``induction``.
+    """
+
+    levels: list[Level]
+    quantization: Quantization
+    q_values: list[NDArray[np.float64]]
+    root_values: NDArray[np.float64]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def horizon(self) -> int:
+        return len(self.q_values)
+
+    def action_values(
+        self, t: int, node: int, cell_weights: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """``Σ_i p(i) Q_t(node, a, i)`` for cell weights ``p (N,)``; -inf if infeasible."""
+        return expected_action_values(self.q_values[t][node], cell_weights)
+
+
+def expected_action_values(
+    q: NDArray[np.float64], cell_weights: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``Σ_i p(i) Q(a, i)`` for ``q (A, N)``; infeasible rows (``-inf``) stay ``-inf``.
+
+    The masking keeps ``0 × -inf`` (an empty cell of an infeasible action) from
+    turning into NaN.
+    """
+    infeasible = np.isneginf(q[:, 0])
+    values = np.where(infeasible[:, None], 0.0, q) @ cell_weights
+    values[infeasible] = -np.inf
+    return values
+
+
+def _target_legs(grid: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Positions and velocities ``(N, 2)`` of grid points (zero velocity for 2-state grids)."""
+    xy = grid[:, :2]
+    vel = grid[:, 2:4] if grid.shape[1] >= 4 else np.zeros_like(xy)
+    return xy, vel
+
+
+def stage_rewards(
+    levels: list[Level],
+    grids: NDArray[np.float64],
+    actions: NDArray[np.float64],
+    reward: RewardModel,
+    speed: float,
+    dt: float,
+) -> list[NDArray[np.float64]]:
+    """Stage rewards ``c_t(n, a, i)`` (23) for every level, shape ``(P_t, A, N)``.
+
+    Parameters
+    ----------
+    levels : list of Level, length H + 1
+    grids : ndarray, shape (H + 1, N, n)
+        Quantization grids ``Γ_t``.
+    actions : ndarray, shape (A,)
+    reward : RewardModel
+    speed, dt : float
+    """
+    out = []
+    for t, level in enumerate(levels[:-1]):
+        xy, vel = _target_legs(grids[t])
+        course = level.course[:, None] + actions[None, :]  # (P, A)
+        r = stage_reward(
+            reward,
+            level.position[:, None, None, :],
+            course[:, :, None],
+            speed,
+            dt,
+            xy[None, None, :, :],
+            vel[None, None, :, :],
+        )
+        out.append(r.information - r.threat)
+    return out
+
+
+def terminal_values(
+    level: Level,
+    grid: NDArray[np.float64],
+    reward: RewardModel,
+    speed: float,
+    remaining_s: float,
+    terminal: str,
+) -> NDArray[np.float64]:
+    """``J_N(n, j)`` at the last level, shape ``(P_H, N)`` (DESIGN §5)."""
+    if terminal == "none" or remaining_s <= 0:
+        return np.zeros((level.size, grid.shape[0]))
+    xy, _ = _target_legs(grid)
+    return terminal_reward(reward, level.position[:, None, :], xy[None, :, :], speed, remaining_s)
+
+
+def backward_induction(
+    levels: list[Level],
+    rewards: list[NDArray[np.float64]],
+    transitions: NDArray[np.float64],
+    terminal: NDArray[np.float64],
+) -> list[NDArray[np.float64]]:
+    """Backward induction (30)–(32).
+
+    Parameters
+    ----------
+    levels : list of Level, length H + 1
+    rewards : list of ndarray, ``(P_t, A, N)``
+    transitions : ndarray, shape (H, N, N)
+        ``P^t_{ij}``; rows sum to 1.
+    terminal : ndarray, shape (P_H, N)
+
+    Returns
+    -------
+    list of ndarray, length H
+        ``Q_t (P_t, A, N)``, ``-inf`` where the action is infeasible.
+    """
+    H = len(rewards)
+    V = terminal
+    q_values: list[NDArray[np.float64]] = [np.empty(0)] * H
+    for t in range(H - 1, -1, -1):
+        children = levels[t].children
+        # E[V_{t+1}(child, j) | i] for every next node, then gathered per (n, a).
+        expected = V @ transitions[t].T  # (P_{t+1}, N)
+        Q = rewards[t] + expected[np.maximum(children, 0)]
+        Q[children < 0] = -np.inf
+        q_values[t] = Q
+        V = Q.max(axis=1)
+        V[~np.isfinite(V)] = DEAD_END
+    return q_values
+
+
+def plan(
+    mean: NDArray[np.float64],
+    cov: NDArray[np.float64],
+    observer_xy: NDArray[np.float64],
+    course: float,
+    problem: PlanningProblem,
+    *,
+    remaining_s: float,
+    horizon: int | None = None,
+    rng: np.random.Generator,
+) -> Plan:
+    """Quantize the belief, build the observer tree and solve the MDP.
+
+    Parameters
+    ----------
+    mean : ndarray, shape (n,)
+        Filter posterior mean at the decision (km, km/s).
+    cov : ndarray, shape (n, n)
+        Filter posterior covariance.
+    observer_xy : ndarray, shape (2,)
+    course : float
+        Current course (rad).
+    problem : PlanningProblem
+    remaining_s : float
+        Mission time left after this plan's horizon (s), for the cost-to-go.
+    horizon : int, optional
+        Steps of this plan (defaults to ``problem.horizon``; shorter near the end).
+    rng : numpy.random.Generator
+        Draws the quantization samples.
+
+    Returns
+    -------
+    Plan
+    """
+    H = problem.horizon if horizon is None else horizon
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    quant = quantize_process(
+        mean, cov, problem.motion, H, problem.grid_points, problem.samples,
+        rng=rng, method=problem.quantization,
+    )
+    t1 = time.perf_counter()
+    levels = build_tree(
+        observer_xy, course, problem.actions, problem.speed, problem.dt, H,
+        problem.reward.threats, lattice_km=problem.lattice_km, lattice_deg=problem.lattice_deg,
+    )
+    t2 = time.perf_counter()
+    rewards = stage_rewards(
+        levels, quant.grids, problem.actions, problem.reward, problem.speed, problem.dt
+    )
+    term = terminal_values(
+        levels[-1], quant.grids[-1], problem.reward, problem.speed, remaining_s, problem.terminal
+    )
+    t3 = time.perf_counter()
+    q_values = backward_induction(levels, rewards, quant.transitions, term)
+    root_values = expected_action_values(q_values[0][0], quant.weights[0])
+    t4 = time.perf_counter()
+    timings.update(quantization=t1 - t0, tree=t2 - t1, reward=t3 - t2, induction=t4 - t3)
+    return Plan(levels, quant, q_values, root_values, timings)

@@ -1,0 +1,308 @@
+"""Maneuver strategies with one interface, chosen by name (``STRATEGIES``).
+
+Every strategy answers one question per step: given the filter belief and the
+observer state, which course change (an index into ``problem.actions``) to fly
+next. All of them
+
+* choose only *feasible* actions, whose whole leg stays outside every keep-out
+  radius, checked at the observer's true position;
+* when no action is feasible, take the one whose end point is farthest from the
+  nearest threat (:func:`escape_action`);
+* draw randomness only from the ``rng`` they are given.
+
+A strategy instance keeps the memory of one run (the MDP's current plan, the
+fixed strategy's course) and is made fresh for each run by :func:`make_strategy`.
+
+``mdp``
+    The finite-horizon MDP (:mod:`.mdp`), re-planned every ``replan_steps``;
+    within a planning period it follows its tree and, at step ``t``, weighs the
+    cells of ``Γ_t`` by the current filter posterior projected on them (DESIGN §7).
+``greedy``
+    One-step lookahead on the same reward (stage reward plus the same terminal
+    term one step ahead), computed directly, without the tree.
+``random``
+    Uniform over the feasible actions.
+``fixed``
+    A straight course toward the initial estimate; turns toward it at the maximum
+    rate when it is not reachable in one step and deviates from it as little as
+    the keep-out radii require.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bearingsonly.models.observer import observer_step
+from bearingsonly.planning.lattice import Level
+from bearingsonly.planning.mdp import (
+    Plan,
+    PlanningProblem,
+    expected_action_values,
+    plan,
+    terminal_values,
+)
+from bearingsonly.quantization import quantize_process
+from bearingsonly.reward import stage_reward
+from bearingsonly.threats import ThreatField, leg_feasible
+from bearingsonly.units import bearing, bearing_to_course, wrap_angle
+
+__all__ = [
+    "STRATEGIES",
+    "Decision",
+    "DecisionContext",
+    "FixedStrategy",
+    "GreedyStrategy",
+    "MDPStrategy",
+    "RandomStrategy",
+    "Strategy",
+    "escape_action",
+    "feasible_actions",
+    "make_strategy",
+]
+
+
+@dataclass(frozen=True)
+class DecisionContext:
+    """What a strategy sees at a decision (never the truth).
+
+    Attributes
+    ----------
+    step : int
+        Mission step ``k`` of the decision (the leg flown is ``k → k+1``).
+    observer_xy : ndarray, shape (2,)
+        Observer position (km).
+    course : float
+        Current course (rad).
+    mean, cov : ndarray, shapes (n,) and (n, n)
+        Filter posterior at step ``k``.
+    remaining_steps : int
+        Legs left in the mission including this one (≥ 1).
+    """
+
+    step: int
+    observer_xy: NDArray[np.float64]
+    course: float
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    remaining_steps: int
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A strategy's answer: the action index, and the time spent planning (s) if it planned."""
+
+    action: int
+    plan_time_s: float | None = None
+    timings: dict[str, float] | None = None
+
+
+class Strategy(Protocol):
+    """One run's maneuver strategy."""
+
+    name: str
+
+    def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision: ...
+
+
+def feasible_actions(
+    observer_xy: NDArray[np.float64], course: float, problem: PlanningProblem
+) -> NDArray[np.bool_]:
+    """Mask ``(A,)`` of the actions whose leg from ``observer_xy`` avoids every keep-out radius."""
+    new_course = wrap_angle(course + problem.actions)
+    ends = observer_step(observer_xy, new_course, problem.speed, problem.dt)
+    return leg_feasible(observer_xy, ends, problem.reward.threats)
+
+
+def escape_action(
+    observer_xy: NDArray[np.float64], course: float, problem: PlanningProblem
+) -> int:
+    """The action whose end point is farthest from the threat nearest to the observer now.
+
+    Used when no action is feasible (the observer is boxed in).
+    """
+    field: ThreatField = problem.reward.threats
+    if field.n_threats == 0:
+        return int(np.argmin(np.abs(problem.actions)))
+    d_now = np.hypot(*(field.centres - observer_xy).T)
+    nearest = field.centres[int(np.argmin(d_now))]
+    new_course = wrap_angle(course + problem.actions)
+    ends = observer_step(observer_xy, new_course, problem.speed, problem.dt)
+    return int(np.argmax(np.hypot(*(ends - nearest).T)))
+
+
+def _best_feasible(values: NDArray[np.float64], feasible: NDArray[np.bool_]) -> int | None:
+    """Index of the largest finite value among feasible actions (first on ties)."""
+    masked = np.where(feasible & np.isfinite(values), values, -np.inf)
+    if not np.isfinite(masked).any():
+        return None
+    return int(np.argmax(masked))
+
+
+def _cell_weights(
+    plan_: Plan, t: int, mean: NDArray[np.float64], cov: NDArray[np.float64], samples: int,
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
+    """The filter posterior ``N(mean, cov)`` projected on ``Γ_t`` (sampled, ``(N,)``)."""
+    L = np.linalg.cholesky(cov)
+    x = mean + rng.standard_normal((samples, mean.shape[0])) @ L.T
+    cells = plan_.quantization.project(t, x)
+    n = plan_.quantization.grids.shape[1]
+    return np.bincount(cells, minlength=n) / samples
+
+
+class MDPStrategy:
+    """The paper's planner: finite-horizon MDP over a CLVQ chain (see module notes)."""
+
+    name = "mdp"
+
+    def __init__(self, problem: PlanningProblem, replan_steps: int) -> None:
+        self.problem = problem
+        self.replan_steps = replan_steps
+        self._plan: Plan | None = None
+        self._offset = 0
+        self._node = 0
+
+    def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision:
+        p = self.problem
+        planned = None
+        if (
+            self._plan is None
+            or self._offset >= min(self.replan_steps, self._plan.horizon)
+            or self._node < 0
+        ):
+            start = time.perf_counter()
+            H = min(p.horizon, ctx.remaining_steps)
+            remaining_s = (ctx.remaining_steps - H) * p.dt
+            self._plan = plan(
+                ctx.mean, ctx.cov, ctx.observer_xy, ctx.course, p,
+                remaining_s=remaining_s, horizon=H, rng=rng,
+            )
+            planned = time.perf_counter() - start
+            self._offset, self._node = 0, 0
+        t = self._offset
+        weights = (
+            self._plan.quantization.weights[0]
+            if t == 0
+            else _cell_weights(self._plan, t, ctx.mean, ctx.cov, p.samples, rng)
+        )
+        values = self._plan.action_values(t, self._node, weights)
+        feasible = feasible_actions(ctx.observer_xy, ctx.course, p)
+        action = _best_feasible(values, feasible)
+        if action is None:
+            action = escape_action(ctx.observer_xy, ctx.course, p)
+        # Follow the tree; a leg the (merged) tree had no child for forces a re-plan.
+        self._node = int(self._plan.levels[t].children[self._node, action])
+        self._offset += 1
+        timings = self._plan.timings if planned is not None else None
+        return Decision(action, planned, timings)
+
+
+class GreedyStrategy:
+    """One-step lookahead on the MDP's reward, with its own (one-step) quantization."""
+
+    name = "greedy"
+
+    def __init__(self, problem: PlanningProblem) -> None:
+        self.problem = problem
+
+    def action_values(
+        self, ctx: DecisionContext, *, rng: np.random.Generator
+    ) -> NDArray[np.float64]:
+        """``Σ_i p_0(i) [c(a, i) + Σ_j P_ij J_N(child_a, j)]`` for every action, ``(A,)``."""
+        p = self.problem
+        quant = quantize_process(
+            ctx.mean, ctx.cov, p.motion, 1, p.grid_points, p.samples,
+            rng=rng, method=p.quantization,
+        )
+        g0, g1 = quant.grids[0], quant.grids[1]
+        vel = g0[:, 2:4] if g0.shape[1] >= 4 else np.zeros((g0.shape[0], 2))
+        new_course = wrap_angle(ctx.course + p.actions)  # (A,)
+        r = stage_reward(
+            p.reward, ctx.observer_xy, new_course[:, None], p.speed, p.dt,
+            g0[None, :, :2], vel[None, :, :],
+        )
+        stage = r.information - r.threat  # (A, N)
+        ends = observer_step(ctx.observer_xy, new_course, p.speed, p.dt)
+        remaining_s = (ctx.remaining_steps - 1) * p.dt
+        leaf = Level(ends, new_course, np.empty((len(ends), 0), dtype=np.int64))
+        term = terminal_values(leaf, g1, p.reward, p.speed, remaining_s, p.terminal)  # (A, N)
+        q = stage + term @ quant.transitions[0].T
+        q[~feasible_actions(ctx.observer_xy, ctx.course, p)] = -np.inf
+        return expected_action_values(q, quant.weights[0])
+
+    def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision:
+        start = time.perf_counter()
+        values = self.action_values(ctx, rng=rng)
+        action = _best_feasible(values, np.isfinite(values))
+        if action is None:
+            action = escape_action(ctx.observer_xy, ctx.course, self.problem)
+        return Decision(action, time.perf_counter() - start)
+
+
+class RandomStrategy:
+    """Uniform choice among the feasible actions."""
+
+    name = "random"
+
+    def __init__(self, problem: PlanningProblem) -> None:
+        self.problem = problem
+
+    def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision:
+        start = time.perf_counter()
+        feasible = np.flatnonzero(feasible_actions(ctx.observer_xy, ctx.course, self.problem))
+        if feasible.size == 0:
+            action = escape_action(ctx.observer_xy, ctx.course, self.problem)
+        else:
+            action = int(feasible[rng.integers(feasible.size)])
+        return Decision(action, time.perf_counter() - start)
+
+
+class FixedStrategy:
+    """Straight course toward the initial estimate (set at the first decision)."""
+
+    name = "fixed"
+
+    def __init__(self, problem: PlanningProblem) -> None:
+        self.problem = problem
+        self._goal: float | None = None
+
+    def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision:
+        start = time.perf_counter()
+        p = self.problem
+        if self._goal is None:
+            self._goal = float(bearing_to_course(bearing(ctx.mean[:2], ctx.observer_xy)))
+        miss = np.abs(wrap_angle(ctx.course + p.actions - self._goal))
+        # Closest course to the goal; among equals, the smallest turn.
+        order = np.lexsort((np.abs(p.actions), np.round(miss, 12)))
+        feasible = feasible_actions(ctx.observer_xy, ctx.course, p)
+        ok = order[feasible[order]]
+        action = int(ok[0]) if ok.size else escape_action(ctx.observer_xy, ctx.course, p)
+        return Decision(action, time.perf_counter() - start)
+
+
+STRATEGIES = {
+    "mdp": MDPStrategy,
+    "greedy": GreedyStrategy,
+    "random": RandomStrategy,
+    "fixed": FixedStrategy,
+}
+
+
+def make_strategy(name: str, problem: PlanningProblem, replan_steps: int = 1) -> Strategy:
+    """A fresh strategy registered as ``name`` for one run.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the valid ones).
+    """
+    if name not in STRATEGIES:
+        raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
+    if name == "mdp":
+        return MDPStrategy(problem, replan_steps)
+    return STRATEGIES[name](problem)

@@ -1,0 +1,273 @@
+"""One closed-loop run: truth, bearings, filter and strategy, step by step.
+
+The simulation owns the truth; the strategy sees only the filter belief and
+the observer state (STYLE 15: the planner's model is kept apart from the world).
+
+Randomness (DESIGN §8). A run's seed (an ``int`` or a
+:class:`numpy.random.SeedSequence`) has two independent streams, derived
+without mutating the seed sequence:
+
+* the *world* stream draws, up front, the initial-estimate perturbation, the
+  process noise of every step and a standard-normal measurement noise ``e_k``
+  for every step, so every (strategy, filter) case run with the same seed sees
+  the same truth, the same initial estimate and the same noise
+  (the bearing is ``h(x_k, s_k) + σ e_k`` for whatever observer path ``s`` it flies);
+* the *planner* stream feeds the strategy (quantization samples, random turns).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bearingsonly.bounds import pcrlb, position_bound
+from bearingsonly.config import Scenario
+from bearingsonly.filters import make_filter
+from bearingsonly.filters.gaussian import safe_cholesky
+from bearingsonly.models.observer import observer_step
+from bearingsonly.planning.mdp import PlanningProblem
+from bearingsonly.planning.strategies import DecisionContext, make_strategy
+from bearingsonly.reward import RewardModel, stage_reward
+from bearingsonly.units import wrap_angle
+
+__all__ = ["RunResult", "WorldDraws", "draw_world", "planning_problem", "reward_model", "simulate"]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything one run produced. ``K`` = number of steps; states padded to 4.
+
+    Attributes
+    ----------
+    scenario, strategy, filter : str
+    time_s : ndarray, shape (K+1,)
+    truth : ndarray, shape (K+1, 4)
+        True ``[x, y, vx, vy]`` (km, km/s); zero velocity for a static target.
+    estimate : ndarray, shape (K+1, 4)
+        Filter mean (zero velocity entries for a 2-state static filter).
+    covariance : ndarray, shape (K+1, 4, 4)
+        Filter covariance (zero rows/columns beyond the filter's state).
+    observer : ndarray, shape (K+1, 2)
+        Observer positions (km).
+    bearings : ndarray, shape (K+1,)
+        Measured bearings (rad); NaN at step 0 (no measurement).
+    course : ndarray, shape (K+1,)
+        Course (rad) flown on the leg ending at each step; ``course[0]`` is the initial one.
+    action : ndarray of int, shape (K,)
+        Action index chosen at each decision.
+    information : ndarray, shape (K,)
+        Information term (19) of each leg along the true target path.
+    threat_cost : ndarray, shape (K,)
+        Threat term ``ε ∫ V dτ`` of each leg.
+    pcrlb : ndarray, shape (K+1,)
+        Position bound ``sqrt(tr [J_k⁻¹]_pos)`` (km) on this run's observer path.
+    nees : ndarray, shape (K+1,)
+        Normalised estimation error squared of the filter state.
+    plan_time_s : ndarray, shape (P,)
+        Wall time of each planning call (s).
+    """
+
+    scenario: str
+    strategy: str
+    filter: str
+    time_s: NDArray[np.float64]
+    truth: NDArray[np.float64]
+    estimate: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    observer: NDArray[np.float64]
+    bearings: NDArray[np.float64]
+    course: NDArray[np.float64]
+    action: NDArray[np.int64]
+    information: NDArray[np.float64]
+    threat_cost: NDArray[np.float64]
+    pcrlb: NDArray[np.float64]
+    nees: NDArray[np.float64]
+    plan_time_s: NDArray[np.float64]
+
+    @property
+    def position_error(self) -> NDArray[np.float64]:
+        """``‖x̂_k − x_k‖`` of the position (km), shape (K+1,)."""
+        d = self.estimate[:, :2] - self.truth[:, :2]
+        return np.hypot(d[:, 0], d[:, 1])
+
+
+@dataclass(frozen=True)
+class WorldDraws:
+    """Pre-drawn randomness of the world for one run (see module notes).
+
+    Attributes
+    ----------
+    truth : ndarray, shape (K+1, 4)
+    initial_estimate : ndarray, shape (n,)
+    measurement_noise : ndarray, shape (K+1,)
+        Standard normal; entry 0 is unused (no measurement at step 0).
+    """
+
+    truth: NDArray[np.float64]
+    initial_estimate: NDArray[np.float64]
+    measurement_noise: NDArray[np.float64]
+
+
+def _streams(seed: int | np.random.SeedSequence) -> tuple[np.random.Generator, np.random.Generator]:
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    # Children built explicitly, not with .spawn(), which would mutate `ss` and
+    # make a second simulate() with the same object draw different numbers.
+    world, planner = (
+        np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, i)) for i in (0, 1)
+    )
+    return np.random.default_rng(world), np.random.default_rng(planner)
+
+
+def draw_world(scenario: Scenario, rng: np.random.Generator) -> WorldDraws:
+    """Draw the truth, initial estimate and measurement noise of one run."""
+    K = scenario.steps
+    motion = scenario.motion()
+    n = scenario.filter_motion().ndim
+    x0 = scenario.initial_target_state()
+    P0 = scenario.prior_cov()
+    initial = x0[:n] + safe_cholesky(P0) @ rng.standard_normal(n)
+    truth = np.empty((K + 1, 4))
+    truth[0] = x0
+    if scenario.is_static:
+        truth[1:] = x0
+    else:
+        w = rng.standard_normal((K, 4)) @ motion.noise_factor.T
+        for k in range(K):
+            truth[k + 1] = motion.F @ truth[k] + w[k]
+    noise = rng.standard_normal(K + 1)
+    return WorldDraws(truth=truth, initial_estimate=initial, measurement_noise=noise)
+
+
+def reward_model(scenario: Scenario) -> RewardModel:
+    """The reward (23) of a scenario, with its threats."""
+    return RewardModel(
+        sigma=scenario.sensor_model().sigma,
+        epsilon=scenario.reward.epsilon,
+        angle_unit=scenario.reward.angle_unit,
+        substeps=scenario.reward.substeps,
+        threats=scenario.threat_field(),
+    )
+
+
+def planning_problem(scenario: Scenario, **overrides: object) -> PlanningProblem:
+    """The scenario's :class:`PlanningProblem`; keyword overrides replace fields."""
+    p = scenario.planner
+    fields: dict[str, object] = dict(
+        motion=scenario.filter_motion(),
+        reward=reward_model(scenario),
+        actions=scenario.actions_rad(),
+        speed=scenario.observer.speed_km_s,
+        dt=scenario.dt_s,
+        horizon=scenario.horizon_steps,
+        terminal=p.terminal,
+        grid_points=p.grid_points,
+        samples=p.samples,
+        lattice_km=p.lattice_km,
+        lattice_deg=p.lattice_deg,
+    )
+    fields.update(overrides)
+    return PlanningProblem(**fields)  # type: ignore[arg-type]
+
+
+def _pad(mean: NDArray[np.float64], cov: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    n = mean.shape[-1]
+    m4 = np.zeros(4)
+    c4 = np.zeros((4, 4))
+    m4[:n] = mean
+    c4[:n, :n] = cov
+    return m4, c4
+
+
+def simulate(
+    scenario: Scenario,
+    strategy: str = "mdp",
+    filter: str = "ckf",
+    seed: int | np.random.SeedSequence = 0,
+    *,
+    problem: PlanningProblem | None = None,
+) -> RunResult:
+    """Fly one closed-loop run of ``scenario``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    strategy : {"mdp", "greedy", "random", "fixed"}
+    filter : {"ckf", "ukf", "ekf"}
+        The filter that tracks the target and feeds the strategy.
+    seed : int or numpy.random.SeedSequence
+        Same seed, same numbers (module notes).
+    problem : PlanningProblem, optional
+        Planner settings; default :func:`planning_problem` of the scenario.
+
+    Returns
+    -------
+    RunResult
+    """
+    world_rng, planner_rng = _streams(seed)
+    world = draw_world(scenario, world_rng)
+    problem = planning_problem(scenario) if problem is None else problem
+    sensor = scenario.sensor_model()
+    filt = make_filter(filter, scenario.filter_motion(), sensor)
+    policy = make_strategy(strategy, problem, scenario.replan_steps)
+    K, dt, speed = scenario.steps, scenario.dt_s, scenario.observer.speed_km_s
+    n = scenario.filter_motion().ndim
+
+    truth = world.truth
+    observer = np.empty((K + 1, 2))
+    course = np.empty(K + 1)
+    bearings = np.full(K + 1, np.nan)
+    estimate = np.zeros((K + 1, 4))
+    covariance = np.zeros((K + 1, 4, 4))
+    action = np.empty(K, dtype=np.int64)
+    nees = np.empty(K + 1)
+    plan_times: list[float] = []
+
+    observer[0] = scenario.observer_position()
+    course[0] = scenario.observer_course()
+    mean, cov = world.initial_estimate, scenario.prior_cov()
+    for k in range(K + 1):
+        if k > 0:
+            mean, cov = filt.predict(mean, cov)
+            noise = sensor.sigma * world.measurement_noise[k]
+            z = wrap_angle(sensor.h(truth[k], observer[k]) + noise)
+            bearings[k] = z
+            mean, cov = filt.update(mean, cov, z, observer[k])
+        estimate[k], covariance[k] = _pad(mean, cov)
+        err = mean - truth[k, :n]
+        nees[k] = err @ np.linalg.solve(cov, err)
+        if k == K:
+            break
+        ctx = DecisionContext(k, observer[k], float(course[k]), mean, cov, K - k)
+        decision = policy.decide(ctx, rng=planner_rng)
+        if decision.plan_time_s is not None:
+            plan_times.append(decision.plan_time_s)
+        action[k] = decision.action
+        course[k + 1] = wrap_angle(course[k] + problem.actions[decision.action])
+        observer[k + 1] = observer_step(observer[k], course[k + 1], speed, dt)
+
+    legs = stage_reward(
+        problem.reward, observer[:-1], course[1:], speed, dt, truth[:-1, :2], truth[:-1, 2:]
+    )
+    bound = pcrlb(truth[:, :n], observer, scenario.motion(), sensor, scenario.prior_cov())
+    return RunResult(
+        scenario=scenario.name,
+        strategy=strategy,
+        filter=filter,
+        time_s=np.arange(K + 1) * dt,
+        truth=truth,
+        estimate=estimate,
+        covariance=covariance,
+        observer=observer,
+        bearings=bearings,
+        course=course,
+        action=action,
+        information=np.broadcast_to(legs.information, (K,)).copy(),
+        threat_cost=np.broadcast_to(legs.threat, (K,)).copy(),
+        pcrlb=position_bound(bound),
+        nees=nees,
+        plan_time_s=np.asarray(plan_times),
+    )
+
+
