@@ -228,6 +228,8 @@ def backward_induction(
         children = levels[t].children
         # E[V_{t+1}(child, j) | i] for every next node, then gathered per (n, a).
         expected = V @ transitions[t].T  # (P_{t+1}, N)
+        if expected.shape[0] == 0:  # every leg of this level is infeasible
+            expected = np.full((1, V.shape[1]), DEAD_END)
         Q = rewards[t] + expected[np.maximum(children, 0)]
         Q[children < 0] = -np.inf
         q_values[t] = Q

@@ -52,6 +52,7 @@ from bearingsonly.threats import ThreatField, leg_feasible
 from bearingsonly.units import bearing, bearing_to_course, wrap_angle
 
 __all__ = [
+    "SAFETY_LOOKAHEAD",
     "STRATEGIES",
     "Decision",
     "DecisionContext",
@@ -63,6 +64,7 @@ __all__ = [
     "escape_action",
     "feasible_actions",
     "make_strategy",
+    "viable_actions",
 ]
 
 
@@ -109,13 +111,91 @@ class Strategy(Protocol):
     def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision: ...
 
 
+#: Steps of clear continuation an action must leave open (see :func:`feasible_actions`).
+SAFETY_LOOKAHEAD = 3
+
+
 def feasible_actions(
-    observer_xy: NDArray[np.float64], course: float, problem: PlanningProblem
+    observer_xy: NDArray[np.float64],
+    course: float,
+    problem: PlanningProblem,
+    lookahead: int = SAFETY_LOOKAHEAD,
 ) -> NDArray[np.bool_]:
-    """Mask ``(A,)`` of the actions whose leg from ``observer_xy`` avoids every keep-out radius."""
-    new_course = wrap_angle(course + problem.actions)
-    ends = observer_step(observer_xy, new_course, problem.speed, problem.dt)
-    return leg_feasible(observer_xy, ends, problem.reward.threats)
+    """Mask ``(A,)`` of the actions strategies may take: :func:`viable_actions`, or,
+    when none is viable, the actions whose own leg is clear (possibly none)."""
+    viable, leg_ok = _viability(observer_xy, course, problem, lookahead)
+    return viable if viable.any() else leg_ok
+
+
+def viable_actions(
+    observer_xy: NDArray[np.float64],
+    course: float,
+    problem: PlanningProblem,
+    lookahead: int = SAFETY_LOOKAHEAD,
+) -> NDArray[np.bool_]:
+    """Mask ``(A,)`` of the actions whose leg and some ``lookahead``-step continuation are clear."""
+    return _viability(observer_xy, course, problem, lookahead)[0]
+
+
+def _viability(
+    observer_xy: NDArray[np.float64],
+    course: float,
+    problem: PlanningProblem,
+    lookahead: int,
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Mask ``(A,)`` of the actions that are safe to fly from ``(observer_xy, course)``.
+
+    An action is feasible when its leg avoids every keep-out radius *and* at least
+    one sequence of ``lookahead`` further actions from its end does too. When no
+    action passes that test, the actions whose own leg is clear are returned;
+    when none is, the mask is empty and strategies take :func:`escape_action`.
+
+    Decision: a leg-only test is not enough for one-step strategies (random,
+    greedy, fixed): flying straight at a keep-out circle, the observer reaches a
+    point from which every turn of at most ±max_turn enters it. Requiring a clear
+    continuation of ``lookahead`` steps (3 steps of ±60° turn the observer around)
+    keeps every strategy out of such dead ends; it is a truncated viability test
+    over the ``A^lookahead`` continuations, vectorised, with continuations from
+    states closer than 0.1 km and 0.01 rad merged (a few hundred segment tests
+    per decision).
+    """
+    field = problem.reward.threats
+    A = problem.actions.shape[0]
+    if field.n_threats == 0 or not np.any(field.keepout > 0):
+        return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
+    # Frontier of (first action, position, course) after each depth, kept only where
+    # every leg so far was clear.
+    first = np.arange(A)
+    pos = np.broadcast_to(np.asarray(observer_xy, dtype=float), (A, 2))
+    crs = np.full(A, float(course))
+    for depth in range(lookahead + 1):
+        if depth == 0:
+            new_crs = wrap_angle(crs + problem.actions)
+            new_first = first
+            start = pos
+        else:
+            new_crs = wrap_angle(crs[:, None] + problem.actions[None, :]).ravel()
+            new_first = np.repeat(first, A)
+            start = np.repeat(pos, A, axis=0)
+        ends = observer_step(start, new_crs, problem.speed, problem.dt)
+        clear = leg_feasible(start, ends, field)
+        first, pos, crs = new_first[clear], ends[clear], new_crs[clear]
+        if depth == 0:
+            leg_ok = np.zeros(A, dtype=bool)
+            leg_ok[first] = True
+        if first.size == 0:
+            break
+        # Keep one representative per (first action, lattice cell, course) so the
+        # frontier stays small: continuations from nearby states are alike.
+        key = np.stack(
+            [first, np.rint(pos[:, 0] * 10), np.rint(pos[:, 1] * 10), np.rint(crs * 100)], axis=1
+        )
+        _, keep = np.unique(key, axis=0, return_index=True)
+        keep.sort()
+        first, pos, crs = first[keep], pos[keep], crs[keep]
+    viable = np.zeros(A, dtype=bool)
+    viable[np.unique(first)] = True
+    return viable, leg_ok
 
 
 def escape_action(
@@ -232,13 +312,15 @@ class GreedyStrategy:
         leaf = Level(ends, new_course, np.empty((len(ends), 0), dtype=np.int64))
         term = terminal_values(leaf, g1, p.reward, p.speed, remaining_s, p.terminal)  # (A, N)
         q = stage + term @ quant.transitions[0].T
-        q[~feasible_actions(ctx.observer_xy, ctx.course, p)] = -np.inf
+        # The same leg test as the MDP tree (safety lookahead is applied in decide()).
+        q[~leg_feasible(ctx.observer_xy, ends, p.reward.threats)] = -np.inf
         return expected_action_values(q, quant.weights[0])
 
     def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision:
         start = time.perf_counter()
         values = self.action_values(ctx, rng=rng)
-        action = _best_feasible(values, np.isfinite(values))
+        feasible = feasible_actions(ctx.observer_xy, ctx.course, self.problem)
+        action = _best_feasible(values, feasible)
         if action is None:
             action = escape_action(ctx.observer_xy, ctx.course, self.problem)
         return Decision(action, time.perf_counter() - start)
