@@ -16,7 +16,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bearingsonly import reward as reward_module
 from bearingsonly.reward import (
+    RANGE_FLOOR_KM,
     RewardModel,
     accumulated_information,
     accumulated_threat_cost,
@@ -24,7 +26,7 @@ from bearingsonly.reward import (
     stage_reward,
     terminal_reward,
 )
-from bearingsonly.threats import ThreatField
+from bearingsonly.threats import ThreatField, potential
 from bearingsonly.units import bearing
 
 SIGMA = np.deg2rad(0.5)  # paper section 7
@@ -40,6 +42,19 @@ def closed_form(d: float, s0: float, s1: float) -> float:
     return F(s1) - F(s0)
 
 
+def midpoint_error(d: float, s0: float, s1: float, S: int) -> float:
+    """Leading (Euler-Maclaurin) relative error of the S-step midpoint rule for the
+    integral of `closed_form`: -(h²/24) [g'(s1) - g'(s0)] / ∫g, g(s) = d / (d² + s²)²,
+    g'(s) = -4 d s / (d² + s²)³, h = (s1 - s0) / S. The next term is O(h²/d²) relative
+    to this one (and O(h²) when d ~ 1 km)."""
+
+    def gp(s: float) -> float:
+        return -4 * d * s / (d * d + s * s) ** 3
+
+    h = (s1 - s0) / S
+    return -(h * h / 24) * (gp(s1) - gp(s0)) / closed_form(d, s0, s1)
+
+
 def east_leg(model: RewardModel, d: float, s0: float, length: float, speed: float = 0.1):
     """Observer at (s0, 0) flying east (course 0) for `length` km past a static target
     at (0, d)."""
@@ -51,60 +66,71 @@ def east_leg(model: RewardModel, d: float, s0: float, length: float, speed: floa
 
 def test_perpendicular_flight_matches_closed_form():
     # Start abeam at range 10 km and fly 1 km perpendicular to the line of sight.
-    # Leading quadrature error (midpoint rule in s with exact Δθ, derived from
-    # ∫ h(s)(k(s) - k(m)) ds with h = d/(d²+s²), k = 1/(d²+s²), near s = 0):
-    #   rel. error ≈ +(L / (S d))² / 12  = 2.0e-7 for L = 1, d = 10, S = 64.
+    # Leading quadrature error (midpoint rule for ∫ d/(d²+s²)² ds; Euler-Maclaurin with
+    # g'(0) = 0, g'(L) ≈ -4L/d⁵ against ∫ ≈ L/d³):
+    #   rel. error ≈ +(L / (S d))² / 6  = 4.1e-7 for L = 1, d = 10, S = 64
+    # (O((L/d)²) corrections bring it to 3.98e-7, see `midpoint_error`): rtol 5e-7.
     m = RewardModel(sigma=SIGMA, angle_unit="rad", substeps=64)
     exact = closed_form(10.0, 0.0, 1.0) / SIGMA**2
     np.testing.assert_allclose(east_leg(m, 10.0, 0.0, 1.0).information, exact, rtol=5e-7)
 
 
 def test_error_at_four_substeps_and_second_order_convergence():
-    # Error at the default S = 4 (measured; the leading term (L/(S d))²/12 of the test
-    # above predicts 5.2e-5 and 2.6e-7):
-    #   * 1 km leg starting abeam at 10 km:  +5.06e-5 relative,
-    #   * 1 km leg abeam at 141 km (paper geometry, 10 s at 0.1 km/s): +2.6e-7,
-    #   * 4 km leg passing 1 km from the target (s = -2 .. 2): -3.5 % (a worst case far
-    #     closer than the planner's legs ever come).
+    # Error at the default S = 4, predicted by the leading term (L/(S d))²/6 of the test
+    # above for a 1 km leg starting abeam:
+    #   * at 10 km: 1.04e-4 (O((L/d)²) corrections make it 1.018e-4, -2.3 %),
+    #   * at 141 km (paper geometry, 10 s at 0.1 km/s): 5.24e-7.
     def rel_err(d, s0, length, S):
         m = RewardModel(sigma=SIGMA, angle_unit="rad", substeps=S)
         exact = closed_form(d, s0, s0 + length) / SIGMA**2
         return (east_leg(m, d, s0, length).information - exact) / exact
 
     for d in (10.0, 141.0):
-        predicted = (1.0 / (4 * d)) ** 2 / 12
+        predicted = (1.0 / (4 * d)) ** 2 / 6
         # Higher-order terms are O((L/d)²) relative to the leading one: 5 % margin.
         np.testing.assert_allclose(rel_err(d, 0.0, 1.0, 4), predicted, rtol=0.05)
-    assert abs(rel_err(1.0, -2.0, 4.0, 4)) < 0.04
-    # Second order: halving the sub-step divides the error by ~4 once asymptotic.
-    errs = np.array([rel_err(1.0, -2.0, 4.0, S) for S in (8, 16, 32, 64)])
-    ratios = errs[:-1] / errs[1:]
-    np.testing.assert_allclose(ratios, 4.0, rtol=0.05)
+        # The full first Euler-Maclaurin term leaves only O((h/d)²) = 6e-4 relative.
+        np.testing.assert_allclose(rel_err(d, 0.0, 1.0, 4), midpoint_error(d, 0, 1, 4), rtol=1e-3)
+    # A 4 km leg passing 1 km from the target (s = -2 .. 2) at S = 4, a worst case far
+    # closer than the planner's legs come: midpoints s = ±0.5, ±1.5 with h = 1 (hand)
+    # give 2 (1/1.25² + 1/3.25²) = 1.469349 against atan(2) + 0.4 = 1.507149, i.e.
+    # -2.508 %. Same numbers, different arithmetic (expanded r²): rtol 1e-10.
+    hand = 2 * (1 / 1.25**2 + 1 / 3.25**2) / (np.arctan(2.0) + 0.4) - 1
+    np.testing.assert_allclose(rel_err(1.0, -2.0, 4.0, 4), hand, rtol=1e-10)
+    # Second order: halving the sub-step divides the error by ~4 once asymptotic, i.e.
+    # once h <= d/4 (at h = 0.5 km the ratio is still 3.47); the O(h²) remainder of the
+    # ratio is 0.6 % at h = 0.25 km: rtol 1 %. The errors themselves follow
+    # `midpoint_error` to the same O(h²) (0.74 % at S = 16).
+    S = np.array([16, 32, 64, 128])
+    errs = np.array([rel_err(1.0, -2.0, 4.0, k) for k in S])
+    np.testing.assert_allclose(errs[:-1] / errs[1:], 4.0, rtol=0.01)
+    predicted = np.array([midpoint_error(1.0, -2.0, 2.0, k) for k in S])
+    np.testing.assert_allclose(errs, predicted, rtol=0.01)
 
 
 def test_small_perpendicular_step_equals_rate_times_dt():
     # Series of the closed form from s = 0: (1/r²)[x - (2/3) x³ + O(x⁵)], x = L/r, so one
     # small step equals v dt / r³ (the perpendicular rate) times (1 - (2/3) x²); the
-    # quadrature adds its leading error + x² / (12 S²) (see the tests above). What is
+    # quadrature adds its leading error + x² / (6 S²) (see the tests above). What is
     # left is O(x⁴) = 1e-12 relative for x = 1e-3.
     m = RewardModel(sigma=SIGMA)  # degrees
     r, v, dt = 100.0, 0.1, 1.0
     got = stage_reward(m, [0.0, 0.0], 0.0, v, dt, [0.0, r], [0.0, 0.0]).information
     rate = information_rate_perpendicular(m, [0.0, 0.0], [0.0, r], v)
     x, S = v * dt / r, m.substeps
-    expected = rate * dt * (1 - 2 / 3 * x * x + x * x / (12 * S * S))
+    expected = rate * dt * (1 - 2 / 3 * x * x + x * x / (6 * S * S))
     np.testing.assert_allclose(got, expected, rtol=1e-11)
 
 
 def test_radial_flight_gives_no_information():
     m = RewardModel(sigma=SIGMA)
     # Flying straight at a target due east: the relative vector keeps its direction,
-    # u x w = 0 exactly (sin(0) = 0), so the information is exactly 0.
+    # ρ₀ × Δρ = 50 * (-sin 0) - 0 * (-1) = 0 exactly, so the information is exactly 0.
     r = stage_reward(m, [0.0, 0.0], 0.0, 0.1, 10.0, [50.0, 0.0], [0.0, 0.0])
     assert r.information == 0.0
     # Away from it (sin(π) = 1.2e-16) or towards a target due north (cos(π/2) = 6e-17):
-    # only rounding-level information remains; the perpendicular value for these legs is
-    # ~1.8e-3, so 1e-16 is 13 orders below.
+    # |ρ₀ × Δρ| ≈ 50 * 1e-16 km², times 229 / 50⁴ gives ~2e-19; the perpendicular value
+    # for these legs is 229 * 1 / 50³ = 1.8e-3, so the bound 1e-16 is 13 orders below.
     for course, target in ((np.pi, [50.0, 0.0]), (np.pi / 2, [0.0, 50.0])):
         r = stage_reward(m, [0.0, 0.0], course, 0.1, 10.0, target, [0.0, 0.0])
         assert abs(r.information) < 1e-16
@@ -127,7 +153,8 @@ def test_angle_unit_relation():
 def test_degrees_give_the_paper_magnitudes():
     # Paper geometry: observer at the origin, target at (100, 100) km (r = 141.4 km),
     # σ = 0.5°, one 10 s step at 0.1 km/s across the line of sight. Hand computation in
-    # degrees: (v dt / r) * (180/π) / (0.25 r²) = 1 * 57.2958 / (0.25 * 141.42³) = 8.1e-5.
+    # degrees: (v dt / r) * (180/π) / (0.25 r²) = 1 * 57.2958 / (0.25 * 141.42³) = 8.1e-5;
+    # the exact leg differs by -(2/3)(1/141)² = -3.3e-5, the quadrature by +5.2e-7.
     m = RewardModel(sigma=SIGMA)
     course = np.arctan2(1.0, -1.0)  # perpendicular to the line of sight (1, 1)
     r = stage_reward(m, [0.0, 0.0], course, 0.1, 10.0, [100.0, 100.0], [0.0, 0.0])
@@ -138,7 +165,7 @@ def test_degrees_give_the_paper_magnitudes():
 def test_bearing_straddling_pi_equals_mirrored_case():
     # Target due south: the bearing (2) jumps from +π to -π during the leg; the mirrored
     # case due north has no wrap. Mirror symmetry y -> -y makes them equal; the
-    # atan2(|u x w|, u.w) form has no wrapping, so they agree to rounding (1e-13).
+    # quadrature uses |ρ₀ × Δρ| and r² only, never a bearing, so they agree to rounding.
     m = RewardModel(sigma=SIGMA, angle_unit="rad")
     south = stage_reward(m, [-0.5, 0.0], 0.0, 0.1, 10.0, [0.0, -50.0], [0.0, 0.0])
     north = stage_reward(m, [-0.5, 0.0], 0.0, 0.1, 10.0, [0.0, 50.0], [0.0, 0.0])
@@ -146,7 +173,8 @@ def test_bearing_straddling_pi_equals_mirrored_case():
     b1 = bearing([0.0, -50.0], [0.5, 0.0])
     assert b0 > 3.1 and b1 < -3.1  # the leg really straddles ±π
     np.testing.assert_allclose(south.information, north.information, rtol=1e-13)
-    # And both equal the closed form (symmetric pass at 50 km, S = 4 error ~ 1e-6).
+    # And both equal the closed form: symmetric pass at 50 km, S = 4, leading error
+    # (1/(4 * 50))² / 6 = 4.2e-6 (as for the abeam start: g' is odd about s = 0).
     exact = closed_form(50.0, -0.5, 0.5) / SIGMA**2
     np.testing.assert_allclose(south.information, exact, rtol=1e-5)
     # Flying west instead (course π) gives the same amount.
@@ -168,11 +196,70 @@ def test_only_relative_motion_matters():
 
 
 def test_leg_over_the_target_is_finite():
-    # The relative path passes through the target at a sub-step midpoint: r is floored
-    # (documented), the reward is large but finite and positive.
-    m = RewardModel(sigma=SIGMA, substeps=4)
+    # The relative path passes 0.5 m from the target, closest at the first sub-step
+    # midpoint (s = 0): r² = 2.5e-7 km² is floored at RANGE_FLOOR_KM² = 1e-6 (documented),
+    # so the reward is large but finite. Hand value (rad): |ρ₀ × Δρ| = 5e-4 * 1 km²,
+    # other midpoints at s = 0.25, 0.5, 0.75 (+ 2.5e-7 in r², 1e-6 relative of terms
+    # that are 4e-10 of the total: below rounding):
+    #   (5e-4 / 4) * (1/1e-6² + 1/0.25⁴ + 1/0.5⁴ + 1/0.75⁴) / σ².
+    m = RewardModel(sigma=SIGMA, angle_unit="rad", substeps=4)
+    r = stage_reward(m, [-0.125, 0.0], 0.0, 0.1, 10.0, [0.0, 5e-4], [0.0, 0.0])
+    assert RANGE_FLOOR_KM == 1e-3
+    hand = 5e-4 / 4 * (1e12 + 1 / 0.25**4 + 1 / 0.5**4 + 1 / 0.75**4) / SIGMA**2
+    assert np.isfinite(r.information)
+    np.testing.assert_allclose(r.information, hand, rtol=1e-12)
+    # Exactly over the target the leg is radial: ρ₀ × Δρ = 0 and the information is 0
+    # (decision, module notes: the instantaneous π jump of the bearing is not seen).
     r = stage_reward(m, [-0.125, 0.0], 0.0, 0.1, 10.0, [0.0, 0.0], [0.0, 0.0])
-    assert np.isfinite(r.information) and r.information > 0
+    assert r.information == 0.0
+
+
+def test_kernel_equals_direct_midpoint_sum():
+    # Two ways to the same number: the kernel (expanded r², blocks, in-place updates)
+    # against the formula of the module notes written out directly, ρ_j = ρ₀ + f_j Δρ,
+    # on random legs including passes within 0.1 km and legs at 150 km. The expanded
+    # r² = a + 2 f b + f² c cancels when r² is small against its terms: relative
+    # rounding ~ eps * max(|ρ₀|², |Δρ|²) / min r_j² per leg (bound: 8x that + 1e-14;
+    # up to 1.4e-12 in this draw, ~3.9x eps * scale at worst).
+    rng = np.random.default_rng(5)
+    n, S = 400, 3
+    rho0 = rng.uniform(-3.0, 3.0, (n, 2)) * rng.choice([1.0, 50.0], (n, 1))
+    drho = rng.normal(0.0, 1.0, (n, 2))
+    drho[:50] = -rho0[:50] * rng.uniform(0.5, 1.5, (50, 1)) + rng.normal(0, 0.05, (50, 2))
+    f = (np.arange(S) + 0.5) / S
+    rho = rho0[:, None, :] + f[:, None] * drho[:, None, :]
+    r2 = np.maximum((rho**2).sum(-1), RANGE_FLOOR_KM**2)
+    cross = np.abs(rho0[:, 0] * drho[:, 1] - rho0[:, 1] * drho[:, 0])
+    direct = 2.5 * cross * (1.0 / r2**2).mean(-1)
+    got = reward_module._information_kernel(2.5, S, *rho0.T, *drho.T)
+    assert np.min(np.sqrt(r2)) < 0.1  # the draw really contains close passes
+    scale = np.maximum((rho0**2).sum(-1), (drho**2).sum(-1)) / r2.min(-1)
+    bound = 8 * np.finfo(float).eps * scale + 1e-14
+    assert np.all(np.abs(got - direct) <= bound * direct)
+
+
+def test_blocks_equal_one_pass(monkeypatch):
+    # The kernel works in blocks of leading-axis rows; with a tiny block (3 rows of
+    # A * N = 12, and a last, partial block) the planner layout (P, 1, 1, 2) observers
+    # against (1, 1, N, 2) targets must give the same numbers as one block. Identical
+    # elementwise arithmetic: rtol 0.
+    rng = np.random.default_rng(8)
+    threats = ThreatField(centres=[[5.0, 5.0]], d_lim=20.0, keepout=0.0)
+    m = RewardModel(sigma=SIGMA, substeps=2, threats=threats)
+    P, A, N = 10, 3, 4
+    obs = rng.uniform(-5, 5, (P, 1, 1, 2))
+    course = rng.uniform(-np.pi, np.pi, (P, A, 1))
+    tgt = rng.uniform(10, 20, (1, 1, N, 2))
+    tv = rng.normal(0, 0.01, (1, 1, N, 2))
+    one = stage_reward(m, obs, course, 0.1, 10.0, tgt, tv)
+    monkeypatch.setattr(reward_module, "_BLOCK_ELEMENTS", 3 * A * N)
+    blocks = stage_reward(m, obs, course, 0.1, 10.0, tgt, tv)
+    assert blocks.information.shape == (P, A, N)
+    np.testing.assert_allclose(blocks.information, one.information, rtol=0)
+    # A block smaller than one row falls back to one row per block.
+    monkeypatch.setattr(reward_module, "_BLOCK_ELEMENTS", 1)
+    rows = stage_reward(m, obs, course, 0.1, 10.0, tgt, tv)
+    np.testing.assert_allclose(rows.information, one.information, rtol=0)
 
 
 # ------------------------------------------------------------------------ threat term
@@ -205,6 +292,31 @@ def test_threat_term_far_from_threat_is_eps_v_dt():
     r = stage_reward(m, [0.0, -10.0], 0.0, 0.1, 10.0, [50.0, 0.0], [0.0, 0.0])
     assert r.threat == 0.0
     np.testing.assert_allclose(r.total, r.information, rtol=0)
+
+
+def test_threat_term_equals_midpoint_sum_of_potential():
+    # Two ways to the same number: the reward's threat kernel (threat by threat, in
+    # place) against ε Σ_j V(p_j) dt / S with the public potential (20)-(22) of
+    # bearingsonly.threats. Three threats with different cut-offs (some midpoints
+    # inside, some beyond) and one midpoint exactly on a centre (the floor). Same
+    # formula, different summation order: rtol 1e-13.
+    centres = np.array([[0.0, 0.0], [3.0, 1.0], [-2.0, 4.0]])
+    d_lim = np.array([8.0, 2.0, 3.5])
+    threats = ThreatField(centres=centres, d_lim=d_lim, keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.002, substeps=3, threats=threats)
+    rng = np.random.default_rng(3)
+    start = np.concatenate([[[-1.0 / 6.0, 0.0]], rng.uniform(-9, 9, (40, 2))])
+    course = np.concatenate([[0.0], rng.uniform(-np.pi, np.pi, 40)])
+    v, dt = 0.1, 10.0  # 1 km legs; the first has its first midpoint (f = 1/6) at (0, 0)
+    got = stage_reward(m, start, course, v, dt, [50.0, 0.0], [0.0, 0.0]).threat
+    f = (np.arange(3) + 0.5) / 3
+    heading = np.stack([np.cos(course), np.sin(course)], axis=-1)
+    mids = start[:, None, :] + f[:, None] * (v * dt) * heading[:, None, :]
+    V = potential(mids, threats)
+    assert V[0, 0] >= 1e3  # the floor is hit
+    d = np.linalg.norm(mids[..., None, :] - centres, axis=-1)  # (41, 3, L)
+    assert np.all(np.any(d <= d_lim, axis=(0, 1)) & np.any(d > d_lim, axis=(0, 1)))
+    np.testing.assert_allclose(got, 0.002 * V.sum(-1) * dt / 3, rtol=1e-13)
 
 
 # --------------------------------------------------------------------- broadcasting
@@ -286,13 +398,16 @@ def test_accumulated_information_matches_stage_rewards():
 
 
 def test_accumulated_information_static_target_closed_form():
-    # Observer flying east past a static target at (0, 20): sum over steps equals the
-    # closed form over the whole path (20 km pass, 1 km steps: error ~ (1/(4*20))²/12).
+    # Observer flying east past a static target at (0, 20): the 12 steps of 4 sub-steps
+    # are one composite midpoint rule with h = 0.25 km over s = -6 .. 6, so the sum over
+    # steps exceeds the closed form by `midpoint_error` = +2.129e-5 (Euler-Maclaurin;
+    # the next term is O((h/d)²) = 1.6e-4 of it): rtol 1e-3 on the error.
     m = RewardModel(sigma=SIGMA, angle_unit="rad")
     s = np.linspace(-6.0, 6.0, 13)
     obs_path = np.stack([s, np.zeros_like(s)], axis=-1)
     info = accumulated_information(m, obs_path, np.array([[0.0, 20.0]]))
-    np.testing.assert_allclose(info.sum(), closed_form(20.0, -6.0, 6.0) / SIGMA**2, rtol=2e-5)
+    exact = closed_form(20.0, -6.0, 6.0) / SIGMA**2
+    np.testing.assert_allclose(info.sum() / exact - 1, midpoint_error(20.0, -6, 6, 48), rtol=1e-3)
 
 
 # ---------------------------------------------------------------------- validation

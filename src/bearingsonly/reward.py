@@ -25,39 +25,64 @@ so the information in radians is ``180/π`` times the information in degrees; th
 term does not depend on the angle unit.
 
 Quadrature (decision). Within a leg both bodies move in straight lines, so the relative
-position ``ρ(f) = ρ₀ + f Δρ`` (``f = τ/Δt``) is linear. The leg is split into ``S``
-sub-steps; on each, the absolute bearing change between the end vectors ``u, w`` is
-``|Δθ| = atan2(|u × w|, u · w)`` — exact, free of wrapping at ±π, one ``atan2`` per
-sub-step (the bearing along a straight relative line is monotonic) — and it is divided by
-``r²`` at the sub-step midpoint (midpoint rule, error O(S⁻²)). For a linear ``ρ`` the
-cross product is the same on every sub-step, ``|ρ₀ × Δρ| / S``, and
-``u · w = |ρ_mid|² − |Δρ|²/(4S²)``, so each sub-step costs a handful of scalar array
-operations. The threat term uses the midpoint rule ``ε Σ_j V(p_mid,j) Δt / S``.
+position ``ρ(f) = ρ₀ + f Δρ`` (``f = τ/Δt ∈ [0, 1]``) is linear. Then
+``dθ/df = (ρ × Δρ) / r²`` and ``ρ × Δρ = ρ₀ × Δρ`` is the same along the whole leg, so
 
-Accuracy (tests/test_reward.py, against the closed form below): for a leg of length L
-starting abeam at range d the relative error is ≈ +(L/(S d))²/12; at the default S = 4
-that is 2.6e-7 on the paper's geometry (1 km leg at 141 km), 5e-5 for a 1 km leg at
-10 km, and -3.5 % for a 4 km leg passing 1 km from the target. The exact value along a
-straight relative line (perpendicular distance d, along-track s) is
-``F(s1) - F(s0)``, ``F(s) = atan(s/d)/(2d²) + s/(2d(d²+s²))``; it is not used here
-because it cancels catastrophically when d is small against s (nearly radial legs).
+.. math:: \\int \\frac{|d\\theta|}{r^2} = |\\rho_0 \\times \\Delta\\rho|
+          \\int_0^1 \\frac{df}{r(f)^4}
+          \\approx \\frac{|\\rho_0 \\times \\Delta\\rho|}{S}
+          \\sum_{j=0}^{S-1} \\frac{1}{\\max(r_j^2, r_{\\min}^2)^2},
+          \\qquad r_j^2 = |\\rho_0|^2 + 2 f_j \\, \\rho_0 \\cdot \\Delta\\rho
+          + f_j^2 |\\Delta\\rho|^2, \\quad f_j = \\frac{j + 1/2}{S},
+
+the midpoint rule with ``S = substeps`` sub-steps. It needs no transcendental function
+(``np.arctan2`` costs ~20 multiplies per element; the exact-Δθ rule used before, one
+``atan2`` per sub-step, was 3-5x slower for S = 1-4 at the planner's ~1e6-element
+batches), it is exactly zero for radial legs (``ρ₀ × Δρ = 0``) and it never forms a
+bearing, so there is nothing to wrap at ±π. The arrays are processed in cache-sized
+blocks. The threat term uses the midpoint rule ``ε Σ_j V(p_mid,j) Δt / S``.
+
+Accuracy (tests/test_reward.py, against the closed form below). The leading
+(Euler-Maclaurin) error of the midpoint rule is ``-|ρ₀ × Δρ| [g']₀¹ / (24 S²)`` with
+``g(f) = r(f)⁻⁴``. For a leg of length ``L`` at range ``r ≫ L`` whose course makes the
+angle ``α`` with the line of sight that is a relative error ≈ ``(L/(S r))² (1 - 6 cos²α)/6``:
+``+(L/(S d))²/6`` for a leg starting abeam at range ``d`` (twice the exact-Δθ rule's
+``/12``), down to ``-(5/6)(L/(S r))²`` for nearly radial legs, which carry little
+information; the absolute error is at most ≈ ``0.29 (L/(S r))²`` times the abeam value.
+At the default S = 4 the abeam error is 5.2e-7 on the paper's geometry (1 km leg at
+141 km) and 1.0e-4 for a 1 km leg at 10 km; a 4 km leg passing 1 km from the target
+(s = -2 .. 2) comes out -2.5 % (hand: ``2(1/1.25² + 1/3.25²) / (atan 2 + 0.4) - 1``).
+For 1 km legs the largest error over all courses, relative to the abeam value, is
+(measured) 1.9 %, 0.49 %, 0.12 % at 5 km for S = 1, 2, 4; 0.37 %, 0.09 %, 0.02 % at
+10 km; at most 1.3e-5 at 150 km (S = 1). The rule is poor when the leg passes within
+about a sub-step ``L/S`` of the target: ``1/r⁴`` is then a peak narrower than a
+sub-step, and the sum is up to ~``2L/(π S d_min)`` times too large (closest approach at
+a sub-step midpoint) or far too small (between midpoints); the exact value,
+≈ ``π/(2 d_min²)``, dwarfs every other leg's there anyway.
+
+The exact value along a straight relative line (perpendicular distance d, along-track s)
+is ``F(s1) - F(s0)``, ``F(s) = atan(s/d)/(2d²) + s/(2d(d²+s²))``; it is not used here
+because it needs an ``atan`` and cancels catastrophically when d is small against s
+(nearly radial legs).
 
 Note that ``∫|θ̇|/r² dτ = ∫|dθ|/r²`` depends only on the relative path, not on the speed
 along it; ``accumulated_information`` therefore needs no time step.
 
-Singularities (decision): ``1/r²`` is clamped at ``r = RANGE_FLOOR_KM`` (as the threat
-potential is at ``POTENTIAL_FLOOR_KM``), so a leg that passes over the target gives a
-large but finite reward.
+Singularities (decision): ``r²`` is floored at ``RANGE_FLOOR_KM²`` inside ``1/r⁴`` (as
+the threat potential is at ``POTENTIAL_FLOOR_KM``), so a leg that passes within 1 m of
+the target gives a large but finite reward. A leg exactly through the target is radial
+and gives 0: the instantaneous jump of the bearing by π is not seen by the quadrature.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bearingsonly.threats import ThreatField, potential
+from bearingsonly.threats import POTENTIAL_FLOOR_KM, ThreatField
 
 __all__ = [
     "ANGLE_UNITS",
@@ -74,8 +99,14 @@ __all__ = [
 #: Angle units accepted by :class:`RewardModel`, as units per radian.
 ANGLE_UNITS = {"deg": 180.0 / np.pi, "rad": 1.0}
 
-#: Floor on the observer-target range inside 1/r² and 1/r³ (km); see module notes.
+#: Floor on the observer-target range inside 1/r⁴ and 1/r³ (km); see module notes.
 RANGE_FLOOR_KM = 1e-3
+
+#: Elements per block of the information kernel. Its sub-step loop streams about eight
+#: arrays of the block size, which then stay in cache (measured on a 2-core EPYC, 512 KB
+#: L2 per core, 8 MB L3: 32 K elements per block is ~2.5x faster than whole 1e6-element
+#: arrays; 4 K is 2x slower again from the ~1 µs overhead of each ufunc call).
+_BLOCK_ELEMENTS = 32768
 
 
 @dataclass(frozen=True)
@@ -157,40 +188,83 @@ class StageReward:
 def _information_kernel(
     coef: float,
     substeps: int,
+    x0: ArrayLike,
+    y0: ArrayLike,
+    dx: ArrayLike,
+    dy: ArrayLike,
+    ox: ArrayLike | None = None,
+    oy: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """``coef |ρ₀ × Δρ| (1/S) Σ_j 1 / max(r²(f_j), floor²)²`` for ``ρ(f) = ρ₀ + f Δρ``.
+
+    ``ρ₀ = (x0, y0)``, ``Δρ = (dx, dy) - (ox, oy)`` (target minus observer displacement;
+    ``ox, oy`` omitted = 0), ``f_j = (j + 1/2) / S``; all shapes broadcast. The work is
+    done in blocks of leading-axis rows so that the temporaries stay in cache (the planner
+    passes ~1e6 elements); taking the two displacements apart lets each block form its
+    own part of the full-size ``Δρ``.
+    """
+    args = [None if v is None else np.asarray(v, dtype=float) for v in (x0, y0, dx, dy, ox, oy)]
+    shape = np.broadcast_shapes(*(v.shape for v in args if v is not None))
+    full = shape or (1,)
+    args = [None if v is None else v.reshape((1,) * (len(full) - v.ndim) + v.shape) for v in args]
+    out = np.empty(full)
+    rows = max(1, _BLOCK_ELEMENTS // max(1, math.prod(full[1:])))
+    for i in range(0, full[0], rows):
+        # Inputs of length 1 along the leading axis broadcast against every block.
+        blk = [v if v is None or v.shape[0] == 1 else v[i : i + rows] for v in args]
+        _information_block(coef, int(substeps), *blk, out=out[i : i + rows])
+    return out.reshape(shape)
+
+
+def _information_block(
+    coef: float,
+    S: int,
     x0: NDArray[np.float64],
     y0: NDArray[np.float64],
     dx: NDArray[np.float64],
     dy: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """``coef Σ_j |Δθ_j| / r²(mid_j)`` for the relative path ``(x0, y0) + f (dx, dy)``."""
-    S = int(substeps)
-    shape = np.broadcast_shapes(np.shape(x0), np.shape(y0), np.shape(dx), np.shape(dy))
-    # At least 1-d so that the in-place ufuncs below also work for scalar inputs; x and y
-    # components share one shape (views, no copies).
-    x0, y0 = np.broadcast_arrays(np.atleast_1d(x0), np.atleast_1d(y0))
-    dx, dy = np.broadcast_arrays(np.atleast_1d(dx), np.atleast_1d(dy))
-    # |u x w| is the same on every sub-step for a linear relative path.
-    cross = np.abs(x0 * dy - y0 * dx)
-    cross *= 1.0 / S
-    # r_mid^2 - u.w = |Δρ / S|^2 / 4.
-    quarter = dx * dx
-    quarter += dy * dy
-    quarter *= 1.0 / (4.0 * S * S)
-    total = np.zeros(cross.shape)
+    ox: NDArray[np.float64] | None,
+    oy: NDArray[np.float64] | None,
+    out: NDArray[np.float64],
+) -> None:
+    """One block of :func:`_information_kernel`, written into ``out`` (full block shape)."""
+    if ox is not None and oy is not None:
+        dx = np.subtract(dx, ox, out=np.empty(out.shape))
+        dy = np.subtract(dy, oy, out=np.empty(out.shape))
+    # Full-size copies once: broadcast operands (planner: ρ₀ is (P, 1, N) against Δρ
+    # (P, A, N)) make every later operation ~2x slower per element than contiguous ones.
+    x0 = np.broadcast_to(x0, out.shape).copy()
+    y0 = np.broadcast_to(y0, out.shape).copy()
+    # r²(f) = a + 2 f (b + (f/2) c) with a = |ρ₀|², b = ρ₀ · Δρ, c = |Δρ|²: four array
+    # operations per sub-step instead of forming ρ(f_j).
+    a = x0 * x0
+    a += y0 * y0
+    c = dx * dx
+    c += dy * dy
+    b = np.multiply(x0, dx, out=np.empty(out.shape))
+    buf = np.multiply(y0, dy, out=np.empty(out.shape))
+    b += buf
     floor2 = RANGE_FLOOR_KM * RANGE_FLOOR_KM
+    k = coef / S
     for j in range(S):
         f = (j + 0.5) / S
-        mx = x0 + f * dx
-        my = y0 + f * dy
-        r2 = np.multiply(mx, mx, out=mx)
-        r2 += np.multiply(my, my, out=my)
-        dot = r2 - quarter
-        dtheta = np.arctan2(cross, dot, out=dot)
-        np.maximum(r2, floor2, out=r2)
-        dtheta /= r2
-        total += dtheta
-    total *= coef
-    return total.reshape(shape)
+        np.multiply(c, 0.5 * f, out=buf)
+        buf += b
+        buf *= 2.0 * f
+        buf += a
+        np.maximum(buf, floor2, out=buf)
+        buf *= buf
+        if j == 0:
+            np.divide(k, buf, out=out)
+        else:
+            np.divide(k, buf, out=buf)
+            out += buf
+    # |ρ × Δρ| = |ρ₀ × Δρ| on the whole leg (the Δρ × Δρ term vanishes).
+    np.multiply(x0, dy, out=buf)
+    np.multiply(y0, dx, out=a)
+    buf -= a
+    np.abs(buf, out=buf)
+    out *= buf
 
 
 def _threat_kernel(
@@ -199,15 +273,41 @@ def _threat_kernel(
     dp: NDArray[np.float64],
     dt: float,
 ) -> NDArray[np.float64]:
-    """``ε Σ_j V(p0 + f_j dp) dt / S`` (midpoint rule), shapes (..., 2) -> (...)."""
+    """``ε Σ_j V(p0 + f_j dp) dt / S`` (midpoint rule), shapes (..., 2) -> (...).
+
+    The same arithmetic as :func:`bearingsonly.threats.potential`, threat by threat on
+    arrays of the batch shape. Calling ``potential`` on ``(..., S, 2)`` midpoints was
+    ~4x slower (planner: 35 000 legs, 6 threats, S = 2): its broadcasts and its sum run
+    over a last axis of length ``L``, a few elements per inner loop.
+    """
     shape = np.broadcast_shapes(p0.shape, dp.shape)[:-1]
-    if model.epsilon == 0.0 or model.threats.n_threats == 0:
+    field = model.threats
+    if model.epsilon == 0.0 or field.n_threats == 0:
         return np.zeros(shape)  # nothing to integrate; same result, no work
     S = int(model.substeps)
-    f = (np.arange(S) + 0.5) / S
-    mids = p0[..., None, :] + f[:, None] * dp[..., None, :]  # (..., S, 2)
-    v = potential(mids, model.threats).sum(axis=-1)
-    return v * (model.epsilon * dt / S)
+    lim2 = field.d_lim * field.d_lim
+    floor2 = POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM
+    total = np.zeros(shape)
+    ex = np.empty(shape)
+    ey = np.empty(shape)
+    inside = np.empty(shape, dtype=bool)
+    for j in range(S):
+        f = (j + 0.5) / S
+        mx = p0[..., 0] + f * dp[..., 0]
+        my = p0[..., 1] + f * dp[..., 1]
+        for i in range(field.n_threats):
+            np.subtract(mx, field.centres[i, 0], out=ex)
+            np.subtract(my, field.centres[i, 1], out=ey)
+            ex *= ex
+            ey *= ey
+            ex += ey  # d²
+            np.less_equal(ex, lim2[i], out=inside)  # cut-off of (22): d <= d_lim
+            np.maximum(ex, floor2, out=ex)
+            np.sqrt(ex, out=ex)
+            np.divide(1.0, ex, out=ex)
+            np.add(total, ex, out=total, where=inside)
+    total *= model.epsilon * dt / S
+    return total
 
 
 def stage_reward(
@@ -254,15 +354,17 @@ def stage_reward(
     step = speed * dt
     ox = step * np.cos(a)  # observer displacement over the leg (km)
     oy = step * np.sin(a)
-    dx = tv[..., 0] * dt - ox  # relative (target - observer) displacement
-    dy = tv[..., 1] * dt - oy
+    # The relative (target - observer) displacement is formed block by block inside the
+    # kernel: its full broadcast shape is the largest array of the planner.
     info = _information_kernel(
         model.information_coefficient,
         model.substeps,
         t[..., 0] - o[..., 0],
         t[..., 1] - o[..., 1],
-        dx,
-        dy,
+        tv[..., 0] * dt,
+        tv[..., 1] * dt,
+        ox,
+        oy,
     )
     threat = _threat_kernel(model, o, np.stack([ox, oy], axis=-1), dt)
     return StageReward(information=info, threat=threat)
