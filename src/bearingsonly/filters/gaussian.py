@@ -1,0 +1,116 @@
+"""Gaussian beliefs and the linear time update shared by every filter.
+
+A belief is a mean ``(..., n)`` and covariance ``(..., n, n)`` over any leading
+(batch) axes; filters are configuration only and never hold a belief.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Gaussian", "check_bearings", "linear_predict", "safe_cholesky", "symmetrize"]
+
+# Relative jitter tried, in turn, when a covariance is PSD to round-off but its
+# Cholesky factorisation fails (tiny negative pivots after many updates).
+_JITTERS = (1e-12, 1e-9)
+
+
+@dataclass(frozen=True)
+class Gaussian:
+    """A Gaussian belief ``N(mean, cov)``: ``mean (..., n)``, ``cov (..., n, n)``."""
+
+    mean: NDArray[np.float64]
+    cov: NDArray[np.float64]
+
+
+def symmetrize(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(P + Pᵀ) / 2`` over the last two axes."""
+    return 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+def safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Lower Cholesky factor ``S`` with ``S Sᵀ = P`` (eq. (10)), batched.
+
+    Falls back to a small diagonal jitter (relative to the largest variance of
+    each matrix) when round-off makes a positive semi-definite matrix fail;
+    a covariance that is genuinely not positive definite is an error.
+
+    Raises
+    ------
+    ValueError
+        If ``cov`` holds NaN/inf or a matrix that is not positive definite.
+    """
+    # Checked first: LAPACK does not fail on NaN, it returns a NaN factor.
+    if not np.all(np.isfinite(cov)):
+        raise ValueError("covariance contains NaN or inf")
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        pass
+    scale = np.max(np.abs(np.diagonal(cov, axis1=-2, axis2=-1)), axis=-1)
+    eye = np.eye(cov.shape[-1])
+    for jitter in _JITTERS:
+        try:
+            return np.linalg.cholesky(cov + (jitter * scale)[..., None, None] * eye)
+        except np.linalg.LinAlgError:
+            continue
+    lowest = float(np.min(np.linalg.eigvalsh(symmetrize(cov))))
+    raise ValueError(f"covariance is not positive definite (smallest eigenvalue {lowest:.3g})")
+
+
+def linear_predict(
+    mean: NDArray[np.float64],
+    cov: NDArray[np.float64],
+    F: NDArray[np.float64],
+    Q: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    r"""Time update (9) of a linear-Gaussian motion model.
+
+    .. math:: \hat x_{k|k-1} = F \hat x_{k-1},\qquad P_{k|k-1} = F P_{k-1} F^T + Q
+
+    The paper's input ``u`` (3) is absent: the state is the target's absolute
+    state and the observer enters only the measurement (DESIGN §2).
+
+    Parameters
+    ----------
+    mean : ndarray, shape (..., n)
+    cov : ndarray, shape (..., n, n)
+    F, Q : ndarray, shape (n, n)
+
+    Returns
+    -------
+    mean, cov : ndarray, shapes (..., n) and (..., n, n)
+    """
+    n = F.shape[-1]
+    mean_p = mean @ F.T
+    # F P Fᵀ as two plain (B·n, n) @ (n, n) products: a broadcast ``F @ cov``
+    # over a (B, n, n) stack runs B tiny matmuls and is ~3x slower.
+    # (P Fᵀ)ᵀ = F Pᵀ, so this forms F Pᵀ Fᵀ, whose symmetric part equals that
+    # of F P Fᵀ: no symmetry of the input is assumed.
+    PFt = (np.ascontiguousarray(cov).reshape(-1, n) @ F.T).reshape(cov.shape)
+    FP = np.ascontiguousarray(np.swapaxes(PFt, -1, -2))
+    cov_p = (FP.reshape(-1, n) @ F.T).reshape(cov.shape)
+    return mean_p, symmetrize(cov_p) + Q
+
+
+def check_bearings(
+    mean: NDArray[np.float64], z: NDArray[np.float64], observer_xy: NDArray[np.float64]
+) -> None:
+    """Reject inputs that would silently turn a bearing update into NaN.
+
+    Raises
+    ------
+    ValueError
+        On NaN/inf bearings, NaN states, or an observer on top of the estimate
+        (range below 1 mm, where the bearing is undefined).
+    """
+    if not np.all(np.isfinite(z)):
+        raise ValueError("bearing z contains NaN or inf")
+    if not np.all(np.isfinite(mean)):
+        raise ValueError("state mean contains NaN or inf")
+    d = mean[..., :2] - observer_xy
+    if np.any(d[..., 0] ** 2 + d[..., 1] ** 2 < 1e-12):
+        raise ValueError("observer is on top of the target estimate (range 0): bearing undefined")
