@@ -1,0 +1,493 @@
+"""Figures of the paper's section 7, one function per figure: results in, Figure out.
+
+Every function takes a campaign :class:`xarray.Dataset` (the ``results.nc`` written by
+:mod:`bearingsonly.montecarlo`) or a mapping of scenario name to such a dataset, and
+returns a :class:`matplotlib.figure.Figure`. Nothing is computed here beyond selecting
+cases and reducing arrays over runs (means, root-mean-squares, cumulative sums); the
+bound variables shown come from the dataset (STYLE 13).
+
+Dataset layout read here (dims ``case, run, step, state, xy``)::
+
+    strategy, filter (case)             coordinates: the case's strategy and filter names
+    time_s (step)                       coordinate: step times (s)
+    truth, estimate (case, run, step, state)   [x, y, vx, vy] (km, km/s)
+    observer (case, run, step, xy)      observer positions (km)
+    bearings (case, run, step)          measured bearings (rad, clockwise from north)
+    information (case, run, step)       information (19) of the leg ending at each step
+    rmse, pcrlb (case, step)            position RMSE (33) and its PCRLB (km)
+    pcrlb_x, pcrlb_y (case, step)       per-axis PCRLB (km), for the X/Y error figures
+
+Colours are the same for the same strategy, filter or scenario in every figure
+(:data:`STRATEGY_COLOURS` follows the paper: green optimal, orange random, purple fixed).
+The PCRLB of a case is drawn dashed in the case's colour.
+
+Figures and their paper counterparts:
+
+* :func:`plot_trajectories` — figures 2, 4, 5, 6, 8, 9, 10;
+* :func:`plot_xy_error` — figures 3, 7, 11;
+* :func:`plot_fisher_information` — figure 12;
+* :func:`plot_strategy_trajectories` — figure 13;
+* :func:`plot_rmse` — figures 14 (``by="strategy"``) and 15 (``by="filter"``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Literal
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window: reports are written headless
+
+import matplotlib.pyplot as plt
+import numpy as np
+import xarray as xr
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
+
+from bearingsonly.config import Scenario
+from bearingsonly.metrics import axis_rmse
+from bearingsonly.threats import potential_grid
+
+__all__ = [
+    "BEARING_COLOUR",
+    "ESTIMATE_COLOUR",
+    "FILTER_COLOURS",
+    "KEEPOUT_COLOUR",
+    "SCENARIO_COLOURS",
+    "STRATEGY_COLOURS",
+    "TRUTH_COLOUR",
+    "case_index",
+    "case_label",
+    "plot_fisher_information",
+    "plot_rmse",
+    "plot_strategy_trajectories",
+    "plot_trajectories",
+    "plot_xy_error",
+    "primary_case",
+]
+
+#: Observer path / RMSE colour of each strategy (paper figure 13: green optimal,
+#: orange random, purple fixed).
+STRATEGY_COLOURS: dict[str, str] = {
+    "mdp": "#2ca02c",
+    "random": "#ff7f0e",
+    "fixed": "#9467bd",
+    "greedy": "#17becf",
+}
+
+#: RMSE colour of each filter (figure 15).
+FILTER_COLOURS: dict[str, str] = {
+    "ckf": "#1f77b4",
+    "ukf": "#e377c2",
+    "ekf": "#8c564b",
+}
+
+#: Line colour of each built-in scenario in the cross-scenario figures (3, 7, 11, 12);
+#: chosen apart from the strategy colours.
+SCENARIO_COLOURS: dict[str, str] = {
+    "scenario1": "#1f77b4",
+    "scenario2": "#d62728",
+    "scenario3": "#17becf",
+    "scenario4": "#8c564b",
+    "scenario4b": "#e377c2",
+    "scenario5": "#7f7f7f",
+    "scenario6": "#bcbd22",
+}
+
+#: True target path (the paper draws the target in red).
+TRUTH_COLOUR = "#d62728"
+#: Filter estimate of the target path.
+ESTIMATE_COLOUR = "#000000"
+#: Bearing lines (the paper's blue "direction vectors of bearings").
+BEARING_COLOUR = "#1f77b4"
+#: Keep-out discs.
+KEEPOUT_COLOUR = "#555555"
+
+# Fallback colours for names missing from the tables above (custom scenarios, strategies).
+_FALLBACK = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd")
+
+_FIGSIZE_MAP = (7.5, 6.5)
+_FIGSIZE_TIME = (7.5, 4.8)
+
+
+# --------------------------------------------------------------------------- selection
+
+
+def _colour(table: Mapping[str, str], name: str, k: int = 0) -> str:
+    return table.get(name, _FALLBACK[k % len(_FALLBACK)])
+
+
+def _names(ds: xr.Dataset, coord: str) -> list[str]:
+    return [str(v) for v in np.atleast_1d(ds[coord].values)]
+
+
+def case_label(ds: xr.Dataset, case: int) -> str:
+    """``"mdp × ckf"``: the strategy and filter of case ``case``."""
+    return f"{_names(ds, 'strategy')[case]} × {_names(ds, 'filter')[case]}"
+
+
+def case_index(ds: xr.Dataset, strategy: str, filter: str) -> int | None:
+    """Index of the case flying ``strategy`` with ``filter``, or None if absent."""
+    for k, (s, f) in enumerate(zip(_names(ds, "strategy"), _names(ds, "filter"), strict=True)):
+        if s == strategy and f == filter:
+            return k
+    return None
+
+
+def primary_case(ds: xr.Dataset) -> int:
+    """The case a per-scenario figure shows: ``mdp × ckf`` if present, else case 0."""
+    k = case_index(ds, "mdp", "ckf")
+    return 0 if k is None else k
+
+
+def _minutes(ds: xr.Dataset) -> np.ndarray:
+    return np.asarray(ds["time_s"].values, dtype=float) / 60.0
+
+
+def _axis_rmse(ds: xr.Dataset, case: int, axis: int) -> np.ndarray:
+    """Root-mean-square over runs of the ``axis`` (0 = x, 1 = y) position error (km)."""
+    order = ("run", "step", "state")
+    truth = ds["truth"].isel(case=case).transpose(*order).values
+    estimate = ds["estimate"].isel(case=case).transpose(*order).values
+    return axis_rmse(truth, estimate, axis=0)[:, axis]
+
+
+def _axis_bound(ds: xr.Dataset, case: int, axis: int) -> np.ndarray:
+    name = ("pcrlb_x", "pcrlb_y")[axis]
+    if name not in ds:
+        raise KeyError(
+            f"dataset has no {name!r}: add the per-axis PCRLB first "
+            "(bearingsonly.report.with_axis_bounds)"
+        )
+    return np.asarray(ds[name].isel(case=case).values, dtype=float)
+
+
+def _positive(y: np.ndarray) -> np.ndarray:
+    """Zeros (e.g. an exact static truth at step 0) hidden on a log axis."""
+    y = np.asarray(y, dtype=float)
+    return np.where(y > 0.0, y, np.nan)
+
+
+# --------------------------------------------------------------------------- map layers
+
+
+def _extent(points: Sequence[np.ndarray], margin: float = 0.06) -> tuple[tuple, tuple]:
+    xy = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 2) for p in points])
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = margin * max(float(np.max(hi - lo)), 1.0)
+    return (lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad)
+
+
+def _threat_points(scenario: Scenario) -> np.ndarray:
+    field = scenario.threat_field()
+    r = field.keepout[:, None]
+    # Centre and the four extreme points of each keep-out circle, so the discs fit.
+    offsets = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=float)
+    return (field.centres[:, None, :] + r[:, :, None] * offsets[None]).reshape(-1, 2)
+
+
+def _draw_threats(fig: Figure, ax: plt.Axes, scenario: Scenario) -> list[Line2D]:
+    """Potential contours (20)-(22) and keep-out discs; returns legend handles."""
+    field = scenario.threat_field()
+    if field.n_threats == 0:
+        return []
+    X, Y, V = potential_grid(field, ax.get_xlim(), ax.get_ylim(), n=300)
+    # Contours at V = 1/d_lim, 2/d_lim, 4/d_lim, 8/d_lim: for an isolated threat, circles
+    # at d_lim, d_lim/2, d_lim/4, d_lim/8 (20, 10, 5, 2.5 km by default).
+    base = 1.0 / float(np.max(field.d_lim))
+    levels = base * np.array([1.0, 2.0, 4.0, 8.0])
+    # Greys: the potential is background, and no strategy, filter or target uses grey.
+    colours = [str(matplotlib.colors.to_hex(plt.get_cmap("Greys")(v)))
+               for v in np.linspace(0.4, 0.9, len(levels))]
+    cs = ax.contour(X, Y, V, levels=levels, colors=colours, linewidths=0.9, zorder=1)
+    ax.clabel(cs, fmt="%.3g", fontsize=6)
+    cbar = fig.colorbar(cs, ax=ax, shrink=0.8, pad=0.02)
+    cbar.set_label("threat potential V (km⁻¹)")
+    for centre, r in zip(field.centres, field.keepout, strict=True):
+        ax.plot(*centre, marker="x", color=KEEPOUT_COLOUR, ms=6, zorder=3)
+        if r > 0:
+            ax.add_patch(
+                Circle(centre, r, facecolor=KEEPOUT_COLOUR, edgecolor="black", alpha=0.35,
+                       lw=0.8, zorder=2)
+            )
+    handles = [Line2D([], [], color=colours[1], lw=0.9, label="threat potential V contours"),
+               Line2D([], [], marker="x", color=KEEPOUT_COLOUR, ls="none", label="threat")]
+    if np.any(field.keepout > 0):
+        handles.append(
+            Line2D([], [], marker="o", ms=10, color=KEEPOUT_COLOUR, alpha=0.35, ls="none",
+                   label="keep-out radius")
+        )
+    return handles
+
+
+def _map_axes(ax: plt.Axes, xlim: tuple, ylim: tuple) -> None:
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x, east (km)")
+    ax.set_ylabel("y, north (km)")
+    ax.grid(True, lw=0.3, alpha=0.5)
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def plot_trajectories(
+    ds: xr.Dataset,
+    scenario: Scenario,
+    case: int | None = None,
+    runs: Sequence[int] = (0,),
+    bearing_lines: int = 8,
+    title: str | None = None,
+) -> Figure:
+    """Observer and target paths over the threat potential (paper figures 2, 4-6, 8-10).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Campaign results (module notes).
+    scenario : Scenario
+        For the threat layout: contours of V (20)-(22) and keep-out circles.
+    case : int, optional
+        Case to draw; default :func:`primary_case` (``mdp × ckf``).
+    runs : sequence of int
+        Monte Carlo runs whose observer path, truth and estimate are drawn.
+    bearing_lines : int
+        Number of bearing lines, evenly spread over the mission, drawn for the first run
+        from the observer along the measured bearing θ (clockwise from north, direction
+        ``(sin θ, cos θ)``) out to the true range at that step.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    case = primary_case(ds) if case is None else case
+    runs = list(runs)
+    sel = ds.isel(case=case, run=runs)
+    obs = np.asarray(sel["observer"].values)  # (R, K+1, 2)
+    truth = np.asarray(sel["truth"].values[..., :2])
+    est = np.asarray(sel["estimate"].values[..., :2])
+    strategy = _names(ds, "strategy")[case]
+    colour = _colour(STRATEGY_COLOURS, strategy)
+
+    fig, ax = plt.subplots(figsize=_FIGSIZE_MAP, layout="constrained")
+    xlim, ylim = _extent([obs, truth, est, _threat_points(scenario)])
+    _map_axes(ax, xlim, ylim)
+    handles = _draw_threats(fig, ax, scenario)
+
+    if bearing_lines > 0:
+        theta = np.asarray(sel["bearings"].values[0])
+        steps = np.flatnonzero(np.isfinite(theta))
+        pick = steps[np.unique(np.linspace(0, len(steps) - 1, bearing_lines).round().astype(int))]
+        rng_km = np.hypot(*(truth[0, pick] - obs[0, pick]).T)
+        ends = obs[0, pick] + rng_km[:, None] * np.stack(
+            [np.sin(theta[pick]), np.cos(theta[pick])], axis=-1
+        )
+        for p, q in zip(obs[0, pick], ends, strict=True):
+            ax.plot([p[0], q[0]], [p[1], q[1]], color=BEARING_COLOUR, lw=0.7, alpha=0.6,
+                    zorder=3)
+        handles.append(Line2D([], [], color=BEARING_COLOUR, lw=0.7, alpha=0.6,
+                              label="measured bearings"))
+
+    for r in range(len(runs)):
+        ax.plot(*est[r].T, color=ESTIMATE_COLOUR, lw=0.8, ls="--", zorder=4)
+        ax.plot(*truth[r].T, color=TRUTH_COLOUR, lw=1.6, zorder=5)
+        ax.plot(*obs[r].T, color=colour, lw=1.8, zorder=6)
+    ax.plot(*obs[0, 0], marker="^", color=colour, ms=8, ls="none", zorder=7)
+    ax.plot(*truth[0, 0], marker="o", mfc="none", color=TRUTH_COLOUR, ms=8, zorder=7)
+    ax.plot(*truth[0, -1], marker="o", color=TRUTH_COLOUR, ms=5, zorder=7)
+    runs_txt = f"run {runs[0]}" if len(runs) == 1 else f"{len(runs)} runs"
+    handles = [
+        Line2D([], [], color=colour, lw=1.8, marker="^",
+               label=f"observer ({strategy}, {runs_txt})"),
+        Line2D([], [], color=TRUTH_COLOUR, lw=1.6, marker="o", mfc="none",
+               label="target truth (○ start, ● end)"),
+        Line2D([], [], color=ESTIMATE_COLOUR, lw=0.8, ls="--",
+               label=f"target estimate ({_names(ds, 'filter')[case]})"),
+        *handles,
+    ]
+    ax.legend(handles=handles, loc="best", fontsize=8, framealpha=0.85)
+    ax.set_title(title or f"{scenario.name}: trajectories, {case_label(ds, case)}")
+    return fig
+
+
+def plot_xy_error(
+    datasets: Mapping[str, xr.Dataset], case: Mapping[str, int] | None = None
+) -> Figure:
+    """X and Y position RMSE against time for several scenarios (figures 3, 7, 11).
+
+    Parameters
+    ----------
+    datasets : mapping of str to xarray.Dataset
+        Scenario name -> campaign results; each needs ``pcrlb_x`` and ``pcrlb_y``.
+    case : mapping of str to int, optional
+        Case per scenario; default :func:`primary_case` of each.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Two panels (x, y), log scale; RMSE solid, PCRLB dashed, one colour per scenario.
+    """
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 7.5), layout="constrained")
+    for k, (name, ds) in enumerate(datasets.items()):
+        c = primary_case(ds) if case is None or name not in case else case[name]
+        colour = _colour(SCENARIO_COLOURS, name, k)
+        t = _minutes(ds)
+        for axis, ax in enumerate(axes):
+            ax.plot(t, _positive(_axis_rmse(ds, c, axis)), color=colour, lw=1.6,
+                    label=f"{name} RMSE ({case_label(ds, c)})")
+            ax.plot(t, _positive(_axis_bound(ds, c, axis)), color=colour, lw=1.0, ls="--",
+                    label=f"{name} PCRLB")
+    for axis, ax in enumerate(axes):
+        label = "xy"[axis]
+        ax.set_yscale("log")
+        ax.set_ylabel(f"{label.upper()} error RMSE (km)")
+        ax.grid(True, which="both", lw=0.3, alpha=0.5)
+        ax.legend(fontsize=8, ncol=2)
+        ax.set_title(f"{label.upper()} position error (solid RMSE, dashed PCRLB)", fontsize=10)
+        ax.set_xlabel("time (min)")
+    return fig
+
+
+def plot_fisher_information(datasets: Mapping[str, xr.Dataset]) -> Figure:
+    """Accumulated Fisher information (19) against time, mean over runs (figure 12).
+
+    Parameters
+    ----------
+    datasets : mapping of str to xarray.Dataset
+        Scenario name -> campaign results; the :func:`primary_case` of each is drawn.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Log y: the scenarios span orders of magnitude (the paper notes the same).
+    """
+    fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
+    for k, (name, ds) in enumerate(datasets.items()):
+        c = primary_case(ds)
+        info = ds["information"].isel(case=c).fillna(0.0)  # step 0 has no leg
+        acc = info.cumsum("step").mean("run").values
+        ax.plot(_minutes(ds), _positive(acc), color=_colour(SCENARIO_COLOURS, name, k), lw=1.6,
+                label=f"{name} ({case_label(ds, c)})")
+    unit = _reward_angle_unit(datasets)
+    ax.set_yscale("log")
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel(f"accumulated information (19) ({unit}⁻¹ km⁻²)")
+    ax.set_title("Fisher information of the scenarios (mean over runs)")
+    ax.grid(True, which="both", lw=0.3, alpha=0.5)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _reward_angle_unit(datasets: Mapping[str, xr.Dataset]) -> str:
+    units = {str(ds.attrs.get("reward_angle_unit", "deg")) for ds in datasets.values()}
+    return units.pop() if len(units) == 1 else "angle unit"
+
+
+def plot_strategy_trajectories(
+    ds: xr.Dataset, scenario: Scenario, run: int = 0, filter: str = "ckf"
+) -> Figure:
+    """One run of every strategy on the same draws (figure 13).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Campaign results with several strategies; the cases with ``filter`` are drawn
+        (every case if none uses it). Run ``run`` of every case shares its truth, initial
+        estimate and noise (seeded per run), so the paths differ only by the maneuvers.
+    scenario : Scenario
+        For the threat layout.
+    run : int
+    filter : str
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    cases = _cases_by(ds, "strategy", filter=filter)
+    sel = ds.isel(run=run)
+    obs = np.asarray(sel["observer"].values)[cases]
+    truth = np.asarray(sel["truth"].values[..., :2])[cases[0]]
+    fig, ax = plt.subplots(figsize=_FIGSIZE_MAP, layout="constrained")
+    xlim, ylim = _extent([obs, truth, _threat_points(scenario)])
+    _map_axes(ax, xlim, ylim)
+    handles = _draw_threats(fig, ax, scenario)
+    ax.plot(*truth.T, color=TRUTH_COLOUR, lw=1.6, zorder=5)
+    ax.plot(*truth[0], marker="o", mfc="none", color=TRUTH_COLOUR, ms=8, zorder=7)
+    own = [Line2D([], [], color=TRUTH_COLOUR, lw=1.6, marker="o", mfc="none",
+                  label="target truth (○ start)")]
+    for k, c in enumerate(cases):
+        strategy = _names(ds, "strategy")[c]
+        colour = _colour(STRATEGY_COLOURS, strategy, k)
+        ax.plot(*obs[k].T, color=colour, lw=1.8, zorder=6)
+        own.append(Line2D([], [], color=colour, lw=1.8, label=f"observer, {case_label(ds, c)}"))
+    ax.plot(*obs[0, 0], marker="^", color="black", ms=8, ls="none", zorder=7)
+    own.append(Line2D([], [], marker="^", color="black", ls="none", label="observer start"))
+    ax.legend(handles=own + handles, loc="best", fontsize=8, framealpha=0.85)
+    ax.set_title(f"{scenario.name}: trajectories of the strategies (run {run})")
+    return fig
+
+
+def _cases_by(
+    ds: xr.Dataset, by: str, *, filter: str = "ckf", strategy: str = "mdp"
+) -> list[int]:
+    """Cases varying ``by`` with the other name held (or every case if none holds it)."""
+    strategies, filters = _names(ds, "strategy"), _names(ds, "filter")
+    if by == "strategy":
+        cases = [k for k, f in enumerate(filters) if f == filter]
+    elif by == "filter":
+        cases = [k for k, s in enumerate(strategies) if s == strategy]
+    else:
+        raise ValueError(f"by must be 'strategy' or 'filter' (got {by!r})")
+    return cases or list(range(len(strategies)))
+
+
+def plot_rmse(
+    ds: xr.Dataset,
+    by: Literal["strategy", "filter"] = "strategy",
+    *,
+    filter: str = "ckf",
+    strategy: str = "mdp",
+) -> Figure:
+    """Position RMSE (33) and PCRLB against time per case (figures 14 and 15).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Campaign results.
+    by : {"strategy", "filter"}
+        ``"strategy"`` compares the strategies flown with ``filter`` (figure 14);
+        ``"filter"`` compares the filters driving ``strategy`` (figure 15). When no case
+        holds the other name, every case is drawn.
+    filter, strategy : str
+        The name held fixed.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Log y; RMSE solid, the case's PCRLB dashed in the same colour.
+    """
+    cases = _cases_by(ds, by, filter=filter, strategy=strategy)
+    table = STRATEGY_COLOURS if by == "strategy" else FILTER_COLOURS
+    names = _names(ds, by)
+    t = _minutes(ds)
+    fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
+    for k, c in enumerate(cases):
+        colour = _colour(table, names[c], k)
+        ax.plot(t, _positive(ds["rmse"].isel(case=c).values), color=colour, lw=1.6,
+                label=f"RMSE {case_label(ds, c)}")
+        ax.plot(t, _positive(ds["pcrlb"].isel(case=c).values), color=colour, lw=1.0, ls="--",
+                label=f"PCRLB {case_label(ds, c)}")
+    ax.set_yscale("log")
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("position RMSE (km)")
+    runs = ds.sizes["run"]
+    what = "maneuver strategies" if by == "strategy" else "filters"
+    ax.set_title(f"{ds.attrs.get('scenario', '')}: position RMSE of the {what} ({runs} runs)")
+    ax.grid(True, which="both", lw=0.3, alpha=0.5)
+    ax.legend(fontsize=8, ncol=2)
+    return fig

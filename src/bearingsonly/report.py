@@ -1,0 +1,816 @@
+"""Self-contained HTML reports of campaigns: figures, parameters, summary, observations.
+
+A campaign's out directory (written by :mod:`bearingsonly.montecarlo`) holds
+``results.nc``, ``summary.json`` and ``scenario.toml``. :func:`write_report` turns it
+into ``report.html`` plus one PNG per figure beside it; the page embeds every image as
+base64, so it can be mailed or archived alone. :func:`write_index` writes the
+cross-scenario page of ``bearingsonly reproduce``: links to every scenario's report and
+the figures that compare scenarios (paper figures 3, 7, 11, 12) or strategies and
+filters (13, 14, 15).
+
+The "observations" are measured facts, stated as numbers (DESIGN §5: whether the reward
+produces the paper's "S" shape is to be seen, not forced):
+
+* final position RMSE of the MDP against random and fixed maneuvers, and of random
+  against fixed (same filter), with which is lower;
+* two counts that show weaving, for every strategy: the number of reversals of the turn
+  direction (sign changes of the commanded course change, straight legs skipped) per
+  run, as the median and range over runs; and the number of sign changes of the bearing
+  rate (the true bearing, without noise) along the run-mean observer and target paths,
+  i.e. how often the observer's motion across the line of sight changes side.
+
+Decisions (not fixed by the paper or DESIGN)
+--------------------------------------------
+* The X/Y error figures need a per-axis PCRLB; when the dataset lacks ``pcrlb_x`` and
+  ``pcrlb_y``, :func:`with_axis_bounds` recomputes the bound of every run (the same
+  recursion as the campaign's ``pcrlb``, :func:`bearingsonly.bounds.pcrlb`) and takes
+  ``sqrt(mean over runs of [J⁻¹]_xx)``: the bound on the run-averaged squared x error.
+* Files are written atomically (a temporary file in the same directory, then
+  :func:`os.replace`), so a reader never sees half a page.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+from numpy.typing import NDArray
+
+from bearingsonly import plots
+from bearingsonly.bounds import pcrlb
+from bearingsonly.config import Scenario, load_scenario
+from bearingsonly.simulation import reward_model
+from bearingsonly.units import bearing, wrap_angle
+
+__all__ = [
+    "TRAJECTORY_FIGURE",
+    "XY_ERROR_FIGURES",
+    "Campaign",
+    "RenderedFigure",
+    "WeaveCounts",
+    "atomic_write",
+    "load_campaign",
+    "make_figures",
+    "make_index_figures",
+    "observations",
+    "render_report",
+    "sign_changes",
+    "weave_counts",
+    "with_axis_bounds",
+    "write_index",
+    "write_report",
+]
+
+#: Paper figure number of each built-in scenario's trajectory figure.
+TRAJECTORY_FIGURE: dict[str, int] = {
+    "scenario1": 2,
+    "scenario2": 4,
+    "scenario3": 5,
+    "scenario4": 6,
+    "scenario4b": 8,
+    "scenario5": 9,
+    "scenario6": 10,
+}
+
+#: Paper figure number -> the scenarios whose X/Y errors it shows.
+XY_ERROR_FIGURES: dict[int, tuple[str, ...]] = {
+    3: ("scenario1", "scenario2"),
+    7: ("scenario3", "scenario4"),
+    11: ("scenario4b", "scenario5", "scenario6"),
+}
+
+_DPI = 110
+
+# The files of a campaign directory.
+_RESULTS = "results.nc"
+_SUMMARY = "summary.json"
+_SCENARIO = "scenario.toml"
+_REPORT = "report.html"
+
+# Turns smaller than this (rad) are "straight": the straight action is an exact zero, the
+# tolerance only absorbs rounding in the wrapped course difference.
+_STRAIGHT_RAD = 1e-9
+
+
+# --------------------------------------------------------------------------- data
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """The contents of a campaign's out directory.
+
+    Attributes
+    ----------
+    directory : Path
+    dataset : xarray.Dataset
+        ``results.nc``, loaded into memory, with ``pcrlb_x`` and ``pcrlb_y``
+        (:func:`with_axis_bounds`).
+    summary : dict
+        ``summary.json``.
+    scenario : Scenario
+        ``scenario.toml``, validated.
+    scenario_text : str
+        ``scenario.toml`` as written.
+    """
+
+    directory: Path
+    dataset: xr.Dataset
+    summary: dict[str, Any]
+    scenario: Scenario
+    scenario_text: str
+
+    @property
+    def name(self) -> str:
+        """The scenario's name."""
+        return self.scenario.name
+
+
+@dataclass(frozen=True)
+class RenderedFigure:
+    """One figure as written: file name, PNG bytes and caption.
+
+    Attributes
+    ----------
+    key : str
+        Short name, e.g. ``"trajectories"``; the file is ``fig_<key>.png``.
+    png : bytes
+    paper_figure : str
+        The paper's figure number(s) it reproduces, e.g. ``"6"``; ``""`` if none.
+    caption : str
+    """
+
+    key: str
+    png: bytes
+    paper_figure: str
+    caption: str
+
+    @property
+    def filename(self) -> str:
+        """``fig_<key>.png``."""
+        return f"fig_{self.key}.png"
+
+
+@dataclass(frozen=True)
+class WeaveCounts:
+    """Weaving counts of one case (module notes).
+
+    Attributes
+    ----------
+    turn_reversals : ndarray of int, shape (runs,)
+        Sign changes of the commanded course change in each run.
+    bearing_rate_changes : int
+        Sign changes of the true bearing rate along the run-mean paths.
+    """
+
+    turn_reversals: NDArray[np.int64]
+    bearing_rate_changes: int
+
+
+def load_campaign(out_dir: str | Path) -> Campaign:
+    """Read a campaign directory (``results.nc``, ``summary.json``, ``scenario.toml``).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+
+    Returns
+    -------
+    Campaign
+    """
+    d = Path(out_dir)
+    text = (d / _SCENARIO).read_text(encoding="utf-8")
+    scenario = load_scenario(d / _SCENARIO)
+    summary = json.loads((d / _SUMMARY).read_text(encoding="utf-8"))
+    with xr.open_dataset(d / _RESULTS) as ds:
+        data = ds.load()
+    return Campaign(d, with_axis_bounds(data, scenario), summary, scenario, text)
+
+
+def with_axis_bounds(ds: xr.Dataset, scenario: Scenario) -> xr.Dataset:
+    """``ds`` with per-axis PCRLB ``pcrlb_x``, ``pcrlb_y`` (case, step) in km.
+
+    Kept as they are when present; otherwise the bound covariance of every run is
+    recomputed on its true target and observer paths (Tichavský et al. 1998,
+    :func:`bearingsonly.bounds.pcrlb`) and ``sqrt(mean_runs [J_k⁻¹]_xx)`` (and ``yy``)
+    is stored.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Campaign results with ``truth`` and ``observer``.
+    scenario : Scenario
+        For the truth model, the sensor and ``P0``.
+
+    Returns
+    -------
+    xarray.Dataset
+        A new dataset (the input is not modified).
+    """
+    if "pcrlb_x" in ds and "pcrlb_y" in ds:
+        return ds
+    motion = scenario.motion()
+    n = motion.ndim
+    truth = np.asarray(ds["truth"].values[..., :n])  # (case, run, K+1, n)
+    observer = np.asarray(ds["observer"].values)
+    bound = pcrlb(truth, observer, motion, scenario.sensor_model(), scenario.prior_cov())
+    var = bound[..., [0, 1], [0, 1]].mean(axis=1)  # (case, K+1, 2): mean over runs
+    return ds.assign(
+        pcrlb_x=(("case", "step"), np.sqrt(var[..., 0]), {"units": "km"}),
+        pcrlb_y=(("case", "step"), np.sqrt(var[..., 1]), {"units": "km"}),
+    )
+
+
+# --------------------------------------------------------------------------- observations
+
+ArrayLike1D = Sequence[float] | NDArray[np.float64]
+
+
+def _names(ds: xr.Dataset, coord: str) -> list[str]:
+    return [str(v) for v in np.atleast_1d(ds[coord].values)]
+
+
+def sign_changes(values: ArrayLike1D, tol: float = 0.0) -> int:
+    """Number of sign changes in a sequence, entries with ``|v| <= tol`` skipped.
+
+    ``[1, 0, 2, -1, -3, 4]`` has 2 (1 → 2 → −1 → −3 → 4, zero skipped); NaNs are skipped.
+
+    Parameters
+    ----------
+    values : array_like, shape (K,)
+    tol : float
+
+    Returns
+    -------
+    int
+    """
+    v = np.asarray(values, dtype=float)
+    s = np.sign(v[np.isfinite(v) & (np.abs(v) > tol)])
+    return int(np.count_nonzero(s[1:] != s[:-1]))
+
+
+def weave_counts(ds: xr.Dataset, case: int) -> WeaveCounts:
+    """Turn reversals per run and bearing-rate sign changes of the mean path (module notes).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Campaign results with ``course``, ``observer`` and ``truth``.
+    case : int
+
+    Returns
+    -------
+    WeaveCounts
+    """
+    sel = ds.isel(case=case)
+    turns = wrap_angle(np.diff(np.asarray(sel["course"].values), axis=-1))  # (runs, K)
+    reversals = np.array([sign_changes(t, _STRAIGHT_RAD) for t in turns], dtype=np.int64)
+    obs = np.asarray(sel["observer"].values).mean(axis=0)  # (K+1, 2)
+    tgt = np.asarray(sel["truth"].values[..., :2]).mean(axis=0)
+    rate = wrap_angle(np.diff(bearing(tgt, obs)))
+    return WeaveCounts(reversals, sign_changes(rate))
+
+
+def _case(summary: Mapping[str, Any], strategy: str, filter: str) -> Mapping[str, Any] | None:
+    for c in summary.get("cases", []):
+        if c.get("strategy") == strategy and c.get("filter") == filter:
+            return c
+    return None
+
+
+def observations(campaign: Campaign) -> list[str]:
+    """Measured facts of a campaign, one sentence each (module notes); HTML-free text."""
+    out: list[str] = []
+    s = campaign.summary
+    for filt in sorted({str(c.get("filter")) for c in s.get("cases", [])}):
+        cases = {k: _case(s, k, filt) for k in ("mdp", "random", "fixed")}
+        for a, b in (("mdp", "random"), ("mdp", "fixed"), ("random", "fixed")):
+            ca, cb = cases[a], cases[b]
+            if ca is None or cb is None:
+                continue
+            ra, rb = float(ca["final_rmse_km"]), float(cb["final_rmse_km"])
+            verdict = "lower" if ra < rb else ("equal" if ra == rb else "higher")
+            out.append(
+                f"{a} beats {b} ({filt}): {'yes' if ra < rb else 'no'}: final position RMSE "
+                f"{a} {_km(ra)} km vs {b} {_km(rb)} km ({a} is {verdict}, ratio "
+                f"{_ratio(ra, rb)}); mean RMSE {_km(ca.get('mean_rmse_km'))} vs "
+                f"{_km(cb.get('mean_rmse_km'))} km."
+            )
+    ds = campaign.dataset
+    for k in range(ds.sizes["case"]):
+        w = weave_counts(ds, k)
+        r = w.turn_reversals
+        out.append(
+            f"S-shape indicator, {plots.case_label(ds, k)}: turn-direction reversals per run "
+            f"median {float(np.median(r)):g} (min {int(r.min())}, max {int(r.max())}, "
+            f"{r.size} runs); bearing-rate sign changes along the run-mean path "
+            f"{w.bearing_rate_changes}."
+        )
+    viol = [c for c in s.get("cases", []) if c.get("keepout_violations")]
+    if campaign.scenario.threats:
+        out.append(
+            "Keep-out violations: "
+            + (", ".join(f"{c['strategy']} × {c['filter']}: {c['keepout_violations']}"
+                         for c in viol) if viol else "none in any case")
+            + "."
+        )
+    return out
+
+
+def _km(v: Any) -> str:
+    if v is None:
+        return "n/a"
+    v = float(v)
+    return "n/a" if not math.isfinite(v) else f"{v:.3g}"
+
+
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.3g}" if b > 0 and math.isfinite(a / b) else "n/a"
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _png(fig: Any) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=_DPI)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
+    """(key, paper figure, caption, builder) of every figure relevant to the campaign."""
+    ds, sc, name = c.dataset, c.scenario, c.name
+    runs = ds.sizes["run"]
+    main = plots.primary_case(ds)
+    label = plots.case_label(ds, main)
+    strategies = set(_names(ds, "strategy"))
+    filters = set(_names(ds, "filter"))
+    traj_fig = TRAJECTORY_FIGURE.get(name)
+    xy_fig = next((n for n, group in XY_ERROR_FIGURES.items() if name in group), None)
+    plan: list[tuple[str, str, str, Callable[[], Any]]] = [
+        (
+            "trajectories",
+            _fig_no(traj_fig),
+            f"Trajectories in {name}, {label}, run 0: observer path, true and estimated "
+            "target paths, eight measured bearing lines from the observer out to the true "
+            "range, threat potential contours V = 1, 2, 4, 8 × 1/d_lim and keep-out discs.",
+            lambda: plots.plot_trajectories(ds, sc, case=main),
+        ),
+        (
+            "xy_error",
+            _fig_no(xy_fig),
+            f"X and Y position error in {name}, {label}: RMSE over {runs} runs (solid) and "
+            "per-axis PCRLB (dashed) against time"
+            + (f"; this scenario's curves of paper figure {xy_fig}." if xy_fig else "."),
+            lambda: plots.plot_xy_error({name: ds}),
+        ),
+    ]
+    if len(strategies) >= 2:
+        plan.append((
+            "strategy_trajectories", "13",
+            f"Observer trajectories of the strategies in {name}, run 0 (same truth, initial "
+            "estimate and noise for every strategy): green MDP, orange random, purple fixed.",
+            lambda: plots.plot_strategy_trajectories(ds, sc),
+        ))
+        plan.append((
+            "rmse_strategy", "14",
+            f"Position RMSE over {runs} runs of the maneuver strategies in {name} (solid), "
+            "each with the PCRLB on its own trajectories (dashed).",
+            lambda: plots.plot_rmse(ds, by="strategy"),
+        ))
+    if len(filters) >= 2:
+        plan.append((
+            "rmse_filter", "15",
+            f"Position RMSE over {runs} runs of the filters in {name}, each filter driving "
+            "its own MDP planner (solid), with the PCRLB on its trajectories (dashed).",
+            lambda: plots.plot_rmse(ds, by="filter"),
+        ))
+    plan.append((
+        "fisher_information", "12",
+        f"Accumulated Fisher information (19) along the observer path in {name}, {label}, "
+        f"mean over {runs} runs; this scenario's curve of paper figure 12.",
+        lambda: plots.plot_fisher_information({name: ds}),
+    ))
+    return plan
+
+
+def _fig_no(n: int | None) -> str:
+    return "" if n is None else str(n)
+
+
+def make_figures(out_dir: str | Path, campaign: Campaign | None = None) -> list[RenderedFigure]:
+    """Draw a campaign's figures and write them as ``fig_<key>.png`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        A campaign directory.
+    campaign : Campaign, optional
+        Already loaded (default: :func:`load_campaign` of ``out_dir``).
+
+    Returns
+    -------
+    list of RenderedFigure
+        In report order: trajectories, X/Y error, strategy trajectories and RMSE
+        (with ≥ 2 strategies), filter RMSE (with ≥ 2 filters), Fisher information.
+    """
+    d = Path(out_dir)
+    c = load_campaign(d) if campaign is None else campaign
+    out = []
+    for key, paper, caption, build in _figure_plan(c):
+        fig = RenderedFigure(key, _png(build()), paper, caption)
+        atomic_write(d / fig.filename, fig.png)
+        out.append(fig)
+    return out
+
+
+# --------------------------------------------------------------------------- html
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1000px;
+       color: #222; background: #fff; line-height: 1.4; padding: 0 1em; }
+h1 { font-size: 1.6em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #ccc; }
+table { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0; }
+th, td { border: 1px solid #bbb; padding: 0.25em 0.5em; text-align: right; }
+th { background: #f0f0f0; } td.l, th.l { text-align: left; }
+figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+figcaption { font-size: 0.9em; color: #333; } pre { background: #f7f7f7; padding: 0.6em;
+       overflow-x: auto; font-size: 0.8em; } .note { color: #555; font-size: 0.9em; }
+"""
+
+_SUMMARY_FIELDS = (
+    ("strategy", "strategy", ""),
+    ("filter", "filter", ""),
+    ("final_rmse_km", "final RMSE", "km"),
+    ("mean_rmse_km", "mean RMSE", "km"),
+    ("final_rmse_x_km", "final RMSE x", "km"),
+    ("final_rmse_y_km", "final RMSE y", "km"),
+    ("final_pcrlb_km", "final PCRLB", "km"),
+    ("fisher_information", "Fisher information (19)", ""),
+    ("threat_cost", "threat cost", ""),
+    ("min_threat_distance_km", "min threat distance", "km"),
+    ("keepout_violations", "keep-out violations", ""),
+    ("nees_mean", "mean NEES", ""),
+    ("plan_time_ms_median", "median planning time", "ms"),
+)
+
+
+def _esc(x: Any) -> str:
+    return html.escape(str(x), quote=True)
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, bool) or v is None:
+        return "n/a" if v is None else str(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "n/a" if not math.isfinite(v) else f"{v:.4g}"
+    return _esc(v)
+
+
+def _summary_table(summary: Mapping[str, Any]) -> str:
+    cases = list(summary.get("cases", []))
+    known = [f for f, _, _ in _SUMMARY_FIELDS]
+    extra = sorted({k for c in cases for k in c} - set(known))
+    fields = [*_SUMMARY_FIELDS, *((k, k, "") for k in extra)]
+    head = "".join(
+        f'<th class="l">{_esc(t)}</th>' if f in ("strategy", "filter")
+        else f"<th>{_esc(t)}{f' ({u})' if u else ''}</th>"
+        for f, t, u in fields
+    )
+    rows = []
+    for c in cases:
+        cells = "".join(
+            f'<td class="l">{_esc(c.get(f, ""))}</td>' if f in ("strategy", "filter")
+            else f"<td>{_cell(c.get(f))}</td>"
+            for f, _, _ in fields
+        )
+        rows.append(f"<tr>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.extend(_flatten(v, key + "."))
+        elif isinstance(v, list | tuple) and v and isinstance(v[0], Mapping):
+            for i, item in enumerate(v):
+                out.extend(_flatten(item, f"{key}[{i}]."))
+        else:
+            out.append((key, v))
+    return out
+
+
+def _parameter_table(scenario: Scenario) -> str:
+    rows = "".join(
+        f'<tr><td class="l">{_esc(k)}</td><td class="l">{_esc(_show(v))}</td></tr>'
+        for k, v in _flatten(scenario.model_dump())
+    )
+    return f'<table><tr><th class="l">key</th><th class="l">value</th></tr>{rows}</table>'
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_show(x) for x in v) + "]"
+    return "" if v is None else str(v)
+
+
+def _reward_text(scenario: Scenario) -> str:
+    model = reward_model(scenario)
+    if scenario.planner.terminal == "cost_to_go":
+        terminal = (
+            "cost-to-go: J_N = v / (σ² r_N³) × remaining mission time, the information rate "
+            "of flight perpendicular to the line of sight at the terminal node (DESIGN §5)"
+        )
+    else:
+        terminal = "none: J_N = 0"
+    return (
+        f"<p>Stage reward (23) = information (19) − ε × threat potential (20)–(22) with "
+        f"ε = {scenario.reward.epsilon:g} and d_lim = {scenario.reward.d_lim_km:g} km. "
+        f"Unit system of the reward: {_esc(model.unit_system)}. "
+        f"Terminal reward used: <b>{_esc(terminal)}</b>.</p>"
+    )
+
+
+def _figure_html(f: RenderedFigure, number: int) -> str:
+    data = base64.b64encode(f.png).decode("ascii")
+    paper = f"paper figure {f.paper_figure}" if f.paper_figure else "no paper counterpart"
+    return (
+        f'<figure id="{_esc(f.key)}"><img src="data:image/png;base64,{data}" '
+        f'alt="{_esc(f.caption)}">'
+        f"<figcaption><b>Figure {number} ({_esc(paper)}).</b> {_esc(f.caption)}</figcaption>"
+        "</figure>"
+    )
+
+
+def _page(title: str, body: str) -> str:
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        f"<title>{_esc(title)}</title><style>{_CSS}</style></head>"
+        f"<body>\n{body}\n</body></html>\n"
+    )
+
+
+def render_report(
+    out_dir: str | Path,
+    figures: Sequence[RenderedFigure],
+    campaign: Campaign | None = None,
+) -> Path:
+    """Write ``report.html`` into ``out_dir`` from already drawn figures.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        A campaign directory.
+    figures : sequence of RenderedFigure
+        From :func:`make_figures`; embedded as base64 PNG in this order.
+    campaign : Campaign, optional
+        Already loaded (default: :func:`load_campaign` of ``out_dir``).
+
+    Returns
+    -------
+    Path
+        The report.
+    """
+    d = Path(out_dir)
+    c = load_campaign(d) if campaign is None else campaign
+    s = c.summary
+    facts = "".join(f"<li>{_esc(t)}</li>" for t in observations(c))
+    figs = "".join(_figure_html(f, i + 1) for i, f in enumerate(figures))
+    body = (
+        f"<h1>bearingsonly: {_esc(c.name)}</h1>"
+        f"<p>{_esc(c.scenario.description)}</p>"
+        f"<p>{_esc(s.get('runs', c.dataset.sizes['run']))} Monte Carlo runs, root seed "
+        f"{_esc(s.get('seed', 'n/a'))}, {len(s.get('cases', []))} cases (strategy × filter); "
+        f"{c.scenario.steps} steps of {c.scenario.dt_s:g} s.</p>"
+        "<h2>Reward</h2>" + _reward_text(c.scenario)
+        + "<h2>Summary</h2>" + _summary_table(s)
+        + "<h2>Observations</h2>"
+        '<p class="note">Measured, not judged: an "S" needs turn reversals on the scale '
+        "of the mission; the per-run counts include every step-level reversal.</p>"
+        f"<ul>{facts}</ul>"
+        + "<h2>Figures</h2>" + figs
+        + "<h2>Scenario parameters</h2>" + _parameter_table(c.scenario)
+        + f"<h3>{_SCENARIO}</h3><pre>{_esc(c.scenario_text)}</pre>"
+    )
+    path = d / _REPORT
+    atomic_write(path, _page(f"bearingsonly report: {c.name}", body).encode("utf-8"))
+    return path
+
+
+def write_report(out_dir: str | Path) -> Path:
+    """Figures and ``report.html`` of one campaign directory.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Holds ``results.nc``, ``summary.json`` and ``scenario.toml``.
+
+    Returns
+    -------
+    Path
+        ``out_dir/report.html``; the PNGs are written beside it.
+    """
+    c = load_campaign(out_dir)
+    return render_report(out_dir, make_figures(out_dir, c), c)
+
+
+# --------------------------------------------------------------------------- index
+
+
+def _comparison_campaign(campaigns: Sequence[Campaign]) -> Campaign | None:
+    """scenario4 if present, else the first campaign with several strategies or filters."""
+    for c in campaigns:
+        if c.name == "scenario4":
+            return c
+    for c in campaigns:
+        ds = c.dataset
+        if ds.sizes["case"] >= 2:
+            return c
+    return None
+
+
+def make_index_figures(
+    out: str | Path, campaigns: Sequence[Campaign]
+) -> list[RenderedFigure]:
+    """Cross-scenario figures (3, 7, 11, 12) and scenario 4's comparisons (13, 14, 15).
+
+    Written as ``fig_<key>.png`` into ``out``. Figures 3, 7 and 11 are drawn from
+    whichever of their scenarios are present; figure 12 from every campaign.
+    """
+    d = Path(out)
+    by_name = {c.name: c for c in campaigns}
+    plan: list[tuple[str, str, str, Callable[[], Any]]] = []
+    for number, group in XY_ERROR_FIGURES.items():
+        present = {n: by_name[n].dataset for n in group if n in by_name}
+        if present:
+            plan.append((
+                f"xy_error_{number}", str(number),
+                f"X and Y position RMSE (solid) and per-axis PCRLB (dashed) against time in "
+                f"{', '.join(present)} (MDP × CKF).",
+                lambda p=present: plots.plot_xy_error(p),
+            ))
+    if campaigns:
+        allds = {c.name: c.dataset for c in campaigns}
+        plan.append((
+            "fisher_information", "12",
+            "Accumulated Fisher information (19) of every scenario (MDP × CKF), mean over runs.",
+            lambda: plots.plot_fisher_information(allds),
+        ))
+    comp = _comparison_campaign(campaigns)
+    if comp is not None:
+        ds, sc = comp.dataset, comp.scenario
+        if len(set(_names(ds, "strategy"))) >= 2:
+            plan.append((
+                "strategy_trajectories", "13",
+                f"Optimal (MDP, green), random (orange) and fixed (purple) trajectories in "
+                f"{comp.name}, run 0, on the same draws.",
+                lambda: plots.plot_strategy_trajectories(ds, sc),
+            ))
+            plan.append((
+                "rmse_strategy", "14",
+                f"Position RMSE of the strategies in {comp.name} with their PCRLB.",
+                lambda: plots.plot_rmse(ds, by="strategy"),
+            ))
+        if len(set(_names(ds, "filter"))) >= 2:
+            plan.append((
+                "rmse_filter", "15",
+                f"Position RMSE of EKF, UKF and CKF (each driving its own MDP planner) in "
+                f"{comp.name} with their PCRLB.",
+                lambda: plots.plot_rmse(ds, by="filter"),
+            ))
+    figures = []
+    for key, paper, caption, build in plan:
+        f = RenderedFigure(key, _png(build()), paper, caption)
+        atomic_write(d / f.filename, f.png)
+        figures.append(f)
+    return figures
+
+
+def _index_table(out: Path, campaigns: Sequence[Campaign]) -> str:
+    head = (
+        '<tr><th class="l">scenario</th><th class="l">report</th><th class="l">case</th>'
+        "<th>final RMSE (km)</th><th>final PCRLB (km)</th><th>min threat distance (km)</th>"
+        "<th>keep-out violations</th><th>turn reversals per run (median)</th>"
+        "<th>bearing-rate sign changes (mean path)</th></tr>"
+    )
+    rows = []
+    for c in campaigns:
+        ds = c.dataset
+        link = os.path.relpath(c.directory / _REPORT, out).replace(os.sep, "/")
+        for k, case in enumerate(c.summary.get("cases", [])):
+            w = weave_counts(ds, k)
+            rows.append(
+                f'<tr><td class="l">{_esc(c.name)}</td>'
+                f'<td class="l"><a href="{_esc(link)}">{_esc(link)}</a></td>'
+                f'<td class="l">{_esc(case.get("strategy"))} × {_esc(case.get("filter"))}</td>'
+                f"<td>{_cell(case.get('final_rmse_km'))}</td>"
+                f"<td>{_cell(case.get('final_pcrlb_km'))}</td>"
+                f"<td>{_cell(case.get('min_threat_distance_km'))}</td>"
+                f"<td>{_cell(case.get('keepout_violations'))}</td>"
+                f"<td>{float(np.median(w.turn_reversals)):g}</td>"
+                f"<td>{w.bearing_rate_changes}</td></tr>"
+            )
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
+def write_index(
+    out: str | Path,
+    scenario_dirs: Sequence[str | Path],
+    figures: Sequence[RenderedFigure] | None = None,
+    timings: Mapping[str, Any] | None = None,
+    campaigns: Sequence[Campaign] | None = None,
+) -> Path:
+    """Write ``out/report.html``: links to every scenario's report and the cross figures.
+
+    Parameters
+    ----------
+    out : str or Path
+        The reproduction directory.
+    scenario_dirs : sequence of str or Path
+        Campaign directories (each with its own ``report.html``).
+    figures : sequence of RenderedFigure, optional
+        Already drawn by :func:`make_index_figures` (default: drawn here).
+    timings : mapping, optional
+        Stage wall times to show (``timings.json`` of :func:`bearingsonly.reproduce`).
+    campaigns : sequence of Campaign, optional
+        ``scenario_dirs`` already loaded (default: :func:`load_campaign` of each).
+
+    Returns
+    -------
+    Path
+        ``out/report.html``.
+    """
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    if campaigns is None:
+        campaigns = [load_campaign(p) for p in scenario_dirs]
+    figs = make_index_figures(d, campaigns) if figures is None else figures
+    facts = []
+    for c in campaigns:
+        facts.extend(f"<li><b>{_esc(c.name)}</b>: {_esc(t)}</li>" for t in observations(c))
+    body = (
+        "<h1>bearingsonly: reproduction of the paper's section 7</h1>"
+        f"<p>{len(campaigns)} scenarios. Each scenario's own report has its parameters, "
+        "summary and figures; this page compares them.</p>"
+        "<h2>Scenarios</h2>" + _index_table(d, campaigns)
+        + "<h2>Observations</h2>"
+        '<p class="note">Measured, not judged: an "S" needs turn reversals on the scale '
+        "of the mission; the per-run counts include every step-level reversal.</p>"
+        f"<ul>{''.join(facts)}</ul>"
+        + "<h2>Figures</h2>" + "".join(_figure_html(f, i + 1) for i, f in enumerate(figs))
+    )
+    if timings:
+        body += "<h2>Wall time</h2>" + _timings_table(timings)
+    path = d / _REPORT
+    atomic_write(path, _page("bearingsonly: reproduction", body).encode("utf-8"))
+    return path
+
+
+def _timings_table(timings: Mapping[str, Any]) -> str:
+    stages = list(timings.get("stages", []))
+    total = float(timings.get("total_s", sum(float(s["wall_s"]) for s in stages)) or 0.0)
+    rows = "".join(
+        f'<tr><td class="l">{_esc(s.get("stage"))}</td><td class="l">'
+        f'{_esc(s.get("scenario", ""))}</td><td>{float(s["wall_s"]):.1f}</td>'
+        f"<td>{100 * float(s['wall_s']) / total if total > 0 else 0:.1f}</td></tr>"
+        for s in stages
+    )
+    return (
+        '<table><tr><th class="l">stage</th><th class="l">scenario</th><th>wall time (s)</th>'
+        f"<th>share (%)</th></tr>{rows}<tr><td class=\"l\">total</td><td></td>"
+        f"<td>{total:.1f}</td><td>100</td></tr></table>"
+    )
+
+
+# --------------------------------------------------------------------------- files
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and :func:`os.replace`."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a report is meant to be read
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,166 @@
+"""``bearingsonly reproduce``: the paper's section 7, every scenario, figure and report.
+
+:func:`reproduce` runs, through the campaign engine (:mod:`bearingsonly.montecarlo`),
+
+* every built-in scenario (:data:`SCENARIOS`) with the MDP planner and the CKF, and
+* in scenario 4 the strategy comparison (``mdp``, ``random``, ``fixed`` with the CKF,
+  paper figures 13-14) and the filter comparison (``mdp`` with ``ckf``, ``ukf``,
+  ``ekf``, figure 15), five cases in one campaign: in the filter comparison each filter
+  drives its own planner;
+
+then writes each scenario's figures and ``report.html`` (:func:`bearingsonly.report.
+write_report`) into ``out/<scenario>/`` and the index ``out/report.html`` with the
+cross-scenario figures (3, 7, 11, 12) and scenario 4's comparisons (13, 14, 15).
+
+The wall time of every stage is recorded in ``out/timings.json``::
+
+    {"runs": 100, "seed": 0, "workers": null, "total_s": 512.3,
+     "stages": [{"stage": "campaign", "scenario": "scenario1", "wall_s": 40.2}, ...]}
+
+with the stages ``campaign``, ``figures`` and ``report`` per scenario and ``figures``
+and ``report`` of the index (scenario ``"index"``).
+
+Decisions (not fixed by the issue)
+----------------------------------
+* Every scenario's campaign uses the same root ``seed``; the scenarios are different
+  worlds, so sharing the seed couples nothing, and each one alone can be rerun with
+  ``bearingsonly run <scenario> --seed <seed>`` to the same numbers.
+* A reproduction resumes by default: rerun into the same ``out`` (after an interruption,
+  or with more runs), each campaign computes only its missing runs. The campaign engine
+  accepts this only when the scenario, seed and cases are unchanged, and then the runs
+  it reuses are bit for bit the ones it would compute (DESIGN §8), so resuming never
+  mixes results of different inputs. The campaign stages of ``timings.json`` record
+  ``computed_runs`` and ``reused_runs``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from bearingsonly import report
+
+__all__ = ["SCENARIO4_CASES", "SCENARIOS", "cases_for", "reproduce"]
+
+#: The paper's seven scenarios, by built-in name.
+SCENARIOS: tuple[str, ...] = (
+    "scenario1",
+    "scenario2",
+    "scenario3",
+    "scenario4",
+    "scenario4b",
+    "scenario5",
+    "scenario6",
+)
+
+#: Scenario 4's cases: the filter comparison (figure 15) and the strategy comparison
+#: (figures 13, 14), ``mdp × ckf`` shared by both.
+SCENARIO4_CASES: tuple[tuple[str, str], ...] = (
+    ("mdp", "ckf"),
+    ("mdp", "ukf"),
+    ("mdp", "ekf"),
+    ("random", "ckf"),
+    ("fixed", "ckf"),
+)
+
+_DEFAULT_CASES: tuple[tuple[str, str], ...] = (("mdp", "ckf"),)
+
+
+def cases_for(name: str) -> tuple[tuple[str, str], ...]:
+    """The (strategy, filter) cases :func:`reproduce` runs in scenario ``name``."""
+    return SCENARIO4_CASES if name == "scenario4" else _DEFAULT_CASES
+
+
+def reproduce(
+    runs: int = 100,
+    out: str | Path = Path("results/reproduce"),
+    workers: int | None = None,
+    seed: int = 0,
+    scenarios: Iterable[str] | None = None,
+    *,
+    resume: bool = True,
+    verbose: bool = True,
+) -> Path:
+    """Run every scenario, write every figure, report and the index (module notes).
+
+    Parameters
+    ----------
+    runs : int
+        Monte Carlo runs per case (paper: 100).
+    out : str or Path
+        Output directory; scenario ``s`` goes to ``out/s/``.
+    workers : int, optional
+        Worker processes of the campaign engine (its default when None). Results do
+        not depend on it (seeds per run, DESIGN §8).
+    seed : int
+        Root seed of every campaign.
+    scenarios : iterable of str, optional
+        Built-in scenario names (default :data:`SCENARIOS`, all seven).
+    resume : bool
+        Continue the campaigns already in ``out`` (module notes); False makes an
+        existing campaign directory an error.
+    verbose : bool
+        Print one line per stage to standard error.
+
+    Returns
+    -------
+    Path
+        ``out/report.html``.
+    """
+    # Imported here: the engine and the scenario registry are heavier than this module
+    # and are only needed once a reproduction actually runs.
+    from bearingsonly.montecarlo import run_campaign
+    from bearingsonly.scenarios import resolve_scenario
+
+    names = list(SCENARIOS if scenarios is None else scenarios)
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    stages: list[dict[str, Any]] = []
+    start = time.perf_counter()
+
+    def stage(kind: str, scenario: str, t0: float, **extra: Any) -> None:
+        wall = time.perf_counter() - t0
+        stages.append({"stage": kind, "scenario": scenario, "wall_s": round(wall, 3), **extra})
+        if verbose:
+            print(f"{scenario}: {kind} {wall:.1f} s", file=sys.stderr, flush=True)
+
+    # Resolve every name before the first (long) campaign: a typo fails at once.
+    resolved = [(name, resolve_scenario(name)) for name in names]
+    dirs = []
+    for name, scenario in resolved:
+        d = root / name
+        t0 = time.perf_counter()
+        result = run_campaign(
+            scenario, runs=runs, seed=seed, cases=cases_for(name), workers=workers, out=d,
+            resume=resume,
+        )
+        stage("campaign", name, t0, computed_runs=result.computed, reused_runs=result.reused)
+        t0 = time.perf_counter()
+        campaign = report.load_campaign(d)
+        figures = report.make_figures(d, campaign)
+        stage("figures", name, t0)
+        t0 = time.perf_counter()
+        report.render_report(d, figures, campaign)
+        stage("report", name, t0)
+        dirs.append(d)
+
+    t0 = time.perf_counter()
+    campaigns = [report.load_campaign(d) for d in dirs]
+    index_figures = report.make_index_figures(root, campaigns)
+    stage("figures", "index", t0)
+    t0 = time.perf_counter()
+    timings = {"runs": runs, "seed": seed, "workers": workers, "stages": stages}
+    timings["total_s"] = round(time.perf_counter() - start, 3)
+    path = report.write_index(
+        root, dirs, figures=index_figures, timings=timings, campaigns=campaigns
+    )
+    stage("report", "index", t0)
+    timings["total_s"] = round(time.perf_counter() - start, 3)
+    report.atomic_write(
+        root / "timings.json", (json.dumps(timings, indent=2) + "\n").encode("utf-8")
+    )
+    return path

@@ -1,0 +1,208 @@
+"""Figures: the right data, the right colours, labelled axes, PCRLB on every RMSE plot."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib.patches import Circle
+
+import bearingsonly as bo
+from bearingsonly import plots
+from bearingsonly.montecarlo import load_results, run_campaign
+from bearingsonly.units import wrap_angle
+
+SCENARIO = {
+    "name": "plotcheck",
+    "duration_s": 200.0,
+    "dt_s": 10.0,
+    "target": {"motion": "constant_velocity", "position_km": [30.0, 40.0],
+               "velocity_km_s": [-0.01, 0.0]},
+    "observer": {"position_km": [0.0, 0.0]},
+    "threats": [{"position_km": [8.0, 12.0], "keepout_km": 1.5},
+                {"position_km": [20.0, 15.0]}],
+}
+CASES = [("fixed", "ckf"), ("random", "ckf"), ("random", "ekf")]
+RUNS = 3
+
+
+def campaign(out, scenario: bo.Scenario, cases=CASES, runs: int = RUNS) -> xr.Dataset:
+    """A real campaign (bearingsonly.montecarlo) in ``out``, its results loaded."""
+    run_campaign(scenario, runs=runs, seed=0, cases=cases, workers=1, out=out)
+    with load_results(out) as ds:
+        return ds.load()
+
+
+@pytest.fixture(scope="module")
+def scenario() -> bo.Scenario:
+    return bo.parse_scenario(SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def ds(scenario, tmp_path_factory) -> xr.Dataset:
+    return campaign(tmp_path_factory.mktemp("campaign"), scenario)
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def _lines(ax, colour=None, ls=None):
+    out = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
+    if colour is not None:
+        out = [ln for ln in out if matplotlib.colors.same_color(ln.get_color(), colour)]
+    if ls is not None:
+        out = [ln for ln in out if ln.get_linestyle() == ls]
+    return out
+
+
+def _assert_readable(fig):
+    """Every axes with data has both axis labels with a unit in brackets, and a legend."""
+    for ax in fig.axes:
+        if ax.get_label() == "<colorbar>":
+            continue
+        assert "(" in ax.get_xlabel() and ")" in ax.get_xlabel(), ax.get_xlabel()
+        assert "(" in ax.get_ylabel() and ")" in ax.get_ylabel(), ax.get_ylabel()
+        assert ax.get_legend() is not None
+
+
+def test_colour_tables_follow_the_paper():
+    # Paper section 7.3: "green line ... optimal, orange ... random, purple ... fixed".
+    green, orange, purple = (matplotlib.colors.to_rgb(plots.STRATEGY_COLOURS[k])
+                             for k in ("mdp", "random", "fixed"))
+    assert green[1] > max(green[0], green[2])
+    assert orange[0] > orange[1] > orange[2]
+    assert purple[2] > purple[1] and purple[0] > purple[1]
+    # No two strategies, and no two filters, share a colour.
+    for table in (plots.STRATEGY_COLOURS, plots.FILTER_COLOURS, plots.SCENARIO_COLOURS):
+        assert len(set(table.values())) == len(table)
+
+
+def test_trajectories(ds, scenario):
+    case, run = 1, 0  # random × ckf
+    fig = plots.plot_trajectories(ds, scenario, case=case, runs=(run,), bearing_lines=6)
+    _assert_readable(fig)
+    ax = fig.axes[0]
+    colour = plots.STRATEGY_COLOURS["random"]
+    obs = ds["observer"].values[case, run]
+    truth = ds["truth"].values[case, run, :, :2]
+    # Selection only: the drawn observer and truth paths are the dataset's (exact).
+    (path,) = [ln for ln in _lines(ax, colour) if len(ln.get_xdata()) == obs.shape[0]]
+    np.testing.assert_array_equal(np.column_stack(path.get_data()), obs)
+    assert any(np.array_equal(np.column_stack(ln.get_data()), truth)
+               for ln in _lines(ax, plots.TRUTH_COLOUR))
+    # Bearing lines: start on the observer, direction = measured bearing clockwise from
+    # north (atan2(dx, dy), DESIGN §2), length = true range. The end point then lies
+    # within r·|noise| of the true target; |noise| < 5σ = 2.5° for 6 draws (p ≈ 3e-6).
+    blines = [ln for ln in ax.get_lines()
+              if matplotlib.colors.same_color(ln.get_color(), plots.BEARING_COLOUR)
+              and len(ln.get_xdata()) == 2]
+    assert len(blines) == 6
+    theta = ds["bearings"].values[case, run]
+    for ln in blines:
+        (x0, x1), (y0, y1) = ln.get_xdata(), ln.get_ydata()
+        k = int(np.flatnonzero(np.all(obs == [x0, y0], axis=1))[0])
+        assert k >= 1  # step 0 has no bearing
+        np.testing.assert_allclose(wrap_angle(np.arctan2(x1 - x0, y1 - y0) - theta[k]), 0,
+                                   atol=1e-12)
+        r = np.hypot(*(truth[k] - obs[k]))
+        assert np.hypot(x1 - truth[k, 0], y1 - truth[k, 1]) < r * np.deg2rad(2.5)
+    # Threat layers: contours of the potential and one disc per keep-out radius > 0.
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    assert [c.get_radius() for c in circles] == [1.5]
+    np.testing.assert_array_equal(circles[0].center, [8.0, 12.0])
+    assert any(c.__class__.__name__ == "QuadContourSet" for c in ax.collections)
+
+
+def test_trajectories_without_threats(scenario, tmp_path):
+    sc = scenario.with_overrides({"threats": [], "duration_s": 50.0})
+    small = campaign(tmp_path, sc, [("fixed", "ckf")], 1)
+    fig = plots.plot_trajectories(small, sc, bearing_lines=0)
+    ax = fig.axes[0]
+    assert not ax.patches and not ax.collections
+    assert len(fig.axes) == 1  # no colour bar without a potential
+
+
+def test_rmse_by_strategy_and_filter(ds):
+    fig = plots.plot_rmse(ds, by="strategy")
+    _assert_readable(fig)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    t = ds["time_s"].values / 60.0
+    for case, name in ((0, "fixed"), (1, "random")):  # the ckf cases
+        colour = plots.STRATEGY_COLOURS[name]
+        (rmse,) = _lines(ax, colour, "-")
+        (bound,) = _lines(ax, colour, "--")
+        np.testing.assert_array_equal(rmse.get_xdata(), t)
+        np.testing.assert_array_equal(rmse.get_ydata(), ds["rmse"].values[case])
+        np.testing.assert_array_equal(bound.get_ydata(), ds["pcrlb"].values[case])
+    assert len(_lines(ax)) == 4  # random × ekf is not a strategy comparison at fixed ckf
+
+    fig = plots.plot_rmse(ds, by="filter", strategy="random")
+    ax = fig.axes[0]
+    for case, name in ((1, "ckf"), (2, "ekf")):
+        (rmse,) = _lines(ax, plots.FILTER_COLOURS[name], "-")
+        np.testing.assert_array_equal(rmse.get_ydata(), ds["rmse"].values[case])
+        assert len(_lines(ax, plots.FILTER_COLOURS[name], "--")) == 1
+    with pytest.raises(ValueError, match="by must be"):
+        plots.plot_rmse(ds, by="scenario")
+
+
+def test_xy_error(ds):
+    other = ds.isel(case=[1, 0, 2])
+    fig = plots.plot_xy_error({"scenario3": ds, "scenario4": other})
+    _assert_readable(fig)
+    assert len(fig.axes) == 2 and all(ax.get_yscale() == "log" for ax in fig.axes)
+    for axis, ax in enumerate(fig.axes):
+        for name, d in (("scenario3", ds), ("scenario4", other)):
+            colour = plots.SCENARIO_COLOURS[name]
+            # Independent reduction: root mean square over runs of the axis error.
+            err = d["estimate"].values[0, :, :, axis] - d["truth"].values[0, :, :, axis]
+            expected = np.sqrt(np.mean(err**2, axis=0))
+            (rmse,) = _lines(ax, colour, "-")
+            np.testing.assert_allclose(rmse.get_ydata(), expected, rtol=1e-12)
+            (bound,) = _lines(ax, colour, "--")
+            name_b = ("pcrlb_x", "pcrlb_y")[axis]
+            np.testing.assert_array_equal(bound.get_ydata(), d[name_b].values[0])
+    with pytest.raises(KeyError, match="pcrlb_x"):
+        plots.plot_xy_error({"s": ds.drop_vars(["pcrlb_x", "pcrlb_y"])})
+
+
+def test_fisher_information(ds):
+    fig = plots.plot_fisher_information({"scenario4": ds})
+    _assert_readable(fig)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    (line,) = _lines(ax)
+    info = ds["information"].values[0]  # case 0, (runs, K+1), NaN at step 0
+    expected = np.cumsum(np.nan_to_num(info), axis=1).mean(axis=0)
+    # Step 0 accumulates nothing (0 is hidden on the log axis as NaN).
+    assert np.isnan(line.get_ydata()[0])
+    np.testing.assert_allclose(line.get_ydata()[1:], expected[1:], rtol=1e-12)
+
+
+def test_strategy_trajectories(ds, scenario):
+    fig = plots.plot_strategy_trajectories(ds, scenario, run=2)
+    _assert_readable(fig)
+    ax = fig.axes[0]
+    for case, name in ((0, "fixed"), (1, "random")):
+        (path,) = _lines(ax, plots.STRATEGY_COLOURS[name])
+        np.testing.assert_array_equal(np.column_stack(path.get_data()),
+                                      ds["observer"].values[case, 2])
+    # Same draws: every case of a run shares its truth, so one truth line is drawn.
+    np.testing.assert_array_equal(ds["truth"].values[0, 2], ds["truth"].values[1, 2])
+    assert len(_lines(ax, plots.TRUTH_COLOUR)) == 1
+
+
+def test_case_selection(ds):
+    assert plots.case_label(ds, 2) == "random × ekf"
+    assert plots.case_index(ds, "random", "ekf") == 2
+    assert plots.case_index(ds, "mdp", "ckf") is None
+    assert plots.primary_case(ds) == 0  # no mdp × ckf: the first case

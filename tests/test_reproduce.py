@@ -1,0 +1,97 @@
+"""``reproduce``: every scenario's campaign, report, the index and the stage timings."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+import bearingsonly as bo
+import bearingsonly.scenarios
+from bearingsonly import reproduce as rp
+
+# A short, cheap stand-in for the built-ins (3 steps, small planner): the test checks the
+# pipeline, not the paper's numbers (benchmarks/bench_reproduce.py runs the real thing).
+SHORT = {
+    "duration_s": 30.0,
+    "dt_s": 10.0,
+    "target": {"motion": "constant_velocity", "position_km": [30.0, 40.0],
+               "velocity_km_s": [-0.01, 0.0]},
+    "observer": {"position_km": [0.0, 0.0]},
+    "planner": {"horizon_s": 30.0, "replan_every_s": 30.0, "grid_points": 8, "samples": 200},
+    "threats": [{"position_km": [8.0, 12.0], "keepout_km": 1.5}],
+}
+
+
+def test_cases():
+    # The issue: scenario 4 holds mdp × ckf, ukf, ekf and random, fixed × ckf.
+    assert set(rp.cases_for("scenario4")) == {
+        ("mdp", "ckf"), ("mdp", "ukf"), ("mdp", "ekf"), ("random", "ckf"), ("fixed", "ckf")
+    }
+    assert len(rp.SCENARIO4_CASES) == 5
+    for name in rp.SCENARIOS:
+        if name != "scenario4":
+            assert rp.cases_for(name) == (("mdp", "ckf"),)
+    assert rp.SCENARIOS == ("scenario1", "scenario2", "scenario3", "scenario4", "scenario4b",
+                            "scenario5", "scenario6")
+
+
+@pytest.fixture
+def short_scenarios(monkeypatch):
+    def resolve(name):
+        return bo.parse_scenario({**SHORT, "name": name})
+
+    monkeypatch.setattr(bearingsonly.scenarios, "resolve_scenario", resolve)
+
+
+def test_reproduce_pipeline(tmp_path, short_scenarios):
+    out = tmp_path / "repro"
+    index = rp.reproduce(runs=2, out=out, workers=1, seed=3,
+                         scenarios=["scenario1", "scenario4"], verbose=False)
+    assert index == out / "report.html"
+    page = index.read_text(encoding="utf-8")
+    for name in ("scenario1", "scenario4"):
+        assert (out / name / "report.html").is_file()
+        assert f'href="{name}/report.html"' in page
+    s4 = json.loads((out / "scenario4" / "summary.json").read_text())
+    assert {(c["strategy"], c["filter"]) for c in s4["cases"]} == set(rp.SCENARIO4_CASES)
+    assert s4["runs"] == 2 and s4["seed"] == 3
+    s1 = json.loads((out / "scenario1" / "summary.json").read_text())
+    assert [(c["strategy"], c["filter"]) for c in s1["cases"]] == [("mdp", "ckf")]
+    # Cross-scenario figures: 3 (scenario1), 7 (scenario4), 12, and scenario 4's 13-15.
+    figs = {p.name for p in out.glob("fig_*.png")}
+    assert figs == {"fig_xy_error_3.png", "fig_xy_error_7.png", "fig_fisher_information.png",
+                    "fig_strategy_trajectories.png", "fig_rmse_strategy.png",
+                    "fig_rmse_filter.png"}
+    for n in (3, 7, 12, 13, 14, 15):
+        assert f"paper figure {n})" in page
+    assert len(re.findall(r'src="data:image/png;base64,', page)) == 6
+    # Timings: campaign, figures and report of each scenario, then the index.
+    t = json.loads((out / "timings.json").read_text())
+    stages = [(s["stage"], s["scenario"]) for s in t["stages"]]
+    assert stages == [(k, n) for n in ("scenario1", "scenario4")
+                      for k in ("campaign", "figures", "report")] + [
+        ("figures", "index"), ("report", "index")]
+    assert all(s["wall_s"] >= 0 for s in t["stages"])
+    # Stages are timed one after another inside the total (3 ms rounding per stage).
+    assert t["total_s"] >= sum(s["wall_s"] for s in t["stages"]) - 0.003 * len(stages)
+    campaigns = [s for s in t["stages"] if s["stage"] == "campaign"]
+    assert all((s["computed_runs"], s["reused_runs"]) == (2, 0) for s in campaigns)
+
+    # Rerun into the same directory: the campaigns resume, reuse every run and give the
+    # same summary (DESIGN §8: a run's numbers do not depend on how it was computed).
+    rp.reproduce(runs=2, out=out, workers=1, seed=3, scenarios=["scenario1"], verbose=False)
+    again = json.loads((out / "scenario1" / "summary.json").read_text())
+    for a, b in zip(again["cases"], s1["cases"], strict=True):
+        assert {k: v for k, v in a.items() if k != "plan_time_ms_median"} == \
+            {k: v for k, v in b.items() if k != "plan_time_ms_median"}
+    t = json.loads((out / "timings.json").read_text())
+    assert (t["stages"][0]["computed_runs"], t["stages"][0]["reused_runs"]) == (0, 2)
+
+
+def test_unknown_scenario_fails_before_any_campaign(tmp_path):
+    with pytest.raises(bo.ScenarioError, match="unknown scenario 'scenario9'"):
+        rp.reproduce(runs=1, out=tmp_path / "r", scenarios=["scenario4", "scenario9"],
+                     verbose=False)
+    assert not (tmp_path / "r" / "scenario4").exists()
