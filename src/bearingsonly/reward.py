@@ -92,6 +92,7 @@ __all__ = [
     "accumulated_information",
     "accumulated_threat_cost",
     "information_rate_perpendicular",
+    "leg_threat_cost",
     "stage_reward",
     "terminal_reward",
 ]
@@ -308,6 +309,20 @@ def _threat_kernel(
             np.add(total, ex, out=total, where=inside)
     total *= model.epsilon * dt / S
     return total
+
+
+def leg_threat_cost(
+    model: RewardModel, observer_xy: ArrayLike, course: ArrayLike, speed: float, dt: float
+) -> NDArray[np.float64]:
+    """Threat term ``ε ∫ V dτ`` of (23) alone, for legs from ``observer_xy (..., 2)``.
+
+    Equal to ``stage_reward(...).threat`` (it depends on the observer only).
+    """
+    o = np.asarray(observer_xy, dtype=float)
+    a = np.asarray(course, dtype=float)
+    step = speed * dt
+    dp = np.stack([step * np.cos(a), step * np.sin(a)], axis=-1)
+    return _threat_kernel(model, o, dp, dt)
 
 
 def stage_reward(

@@ -17,6 +17,7 @@ without mutating the seed sequence:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,9 +155,12 @@ def reward_model(scenario: Scenario) -> RewardModel:
 def planning_problem(scenario: Scenario, **overrides: object) -> PlanningProblem:
     """The scenario's :class:`PlanningProblem`; keyword overrides replace fields."""
     p = scenario.planner
+    # The planner integrates (23) with its own (coarser) quadrature; evaluation
+    # along the flown path uses [reward] substeps.
+    planner_reward = dataclasses.replace(reward_model(scenario), substeps=p.substeps)
     fields: dict[str, object] = dict(
         motion=scenario.filter_motion(),
-        reward=reward_model(scenario),
+        reward=planner_reward,
         actions=scenario.actions_rad(),
         speed=scenario.observer.speed_km_s,
         dt=scenario.dt_s,
@@ -166,6 +170,7 @@ def planning_problem(scenario: Scenario, **overrides: object) -> PlanningProblem
         samples=p.samples,
         lattice_km=p.lattice_km,
         lattice_deg=p.lattice_deg,
+        quantization=p.quantization,
     )
     fields.update(overrides)
     return PlanningProblem(**fields)  # type: ignore[arg-type]
@@ -248,7 +253,7 @@ def simulate(
         observer[k + 1] = observer_step(observer[k], course[k + 1], speed, dt)
 
     legs = stage_reward(
-        problem.reward, observer[:-1], course[1:], speed, dt, truth[:-1, :2], truth[:-1, 2:]
+        reward_model(scenario), observer[:-1], course[1:], speed, dt, truth[:-1, :2], truth[:-1, 2:]
     )
     bound = pcrlb(truth[:, :n], observer, scenario.motion(), sensor, scenario.prior_cov())
     return RunResult(

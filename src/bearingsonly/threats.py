@@ -107,6 +107,17 @@ class ThreatField:
         """Number of threats ``L``."""
         return int(self.centres.shape[0])
 
+    def nearby(self, point: ArrayLike, reach: float) -> ThreatField:
+        """The threats that can matter within ``reach`` km of ``point``.
+
+        Keeps threat ``i`` when its centre is within ``reach + max(d_lim_i, R_i)`` of
+        ``point``: farther away neither its potential (cut off at ``d_lim``) nor its
+        keep-out radius can touch a path that stays within ``reach`` of ``point``.
+        """
+        d = np.hypot(*(self.centres - np.asarray(point, dtype=float)).T)
+        keep = d <= reach + np.maximum(self.d_lim, self.keepout)
+        return ThreatField(self.centres[keep], self.d_lim[keep], self.keepout[keep])
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ThreatField):
             return NotImplemented

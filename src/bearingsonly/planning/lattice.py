@@ -4,7 +4,8 @@ A node is an observer (position, course) at a step of the horizon. Each of the
 ``A`` actions (course changes) leads to a child one step of (27) later. The full
 tree has ``A^H`` leaves (7¹² for the paper's T = 120 s), so nodes whose position
 falls in the same ``lattice_km`` cell and whose course falls in the same
-``lattice_deg`` bin are merged into one node (DESIGN §7). The representative of a
+``lattice_deg`` bin are merged into one node (DESIGN §7); the lattice is anchored at the root, so a
+plan does not change when the whole scene is shifted. The representative of a
 merged node is the first child that reached it (a deterministic choice). With
 ``lattice_km = 0`` nothing merges and the tree is exact.
 
@@ -15,6 +16,7 @@ moves positions, by at most half a cell diagonal.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,6 +83,12 @@ def build_tree(
 ) -> list[Level]:
     """Expand the observer tree ``horizon`` steps from ``(observer_xy, course)``.
 
+    The tree's shape does not depend on where it starts: it is built once per
+    (course, actions, speed, dt, horizon, lattice) relative to the root, with the
+    lattice anchored at the root, and cached; a call shifts it to ``observer_xy``
+    and marks the legs that enter a keep-out radius infeasible (children ``-1``).
+    Nodes reachable only through infeasible legs stay in the tree, unreachable.
+
     Parameters
     ----------
     observer_xy : ndarray, shape (2,)
@@ -103,19 +111,50 @@ def build_tree(
     list of Level, length H + 1
         ``levels[0]`` is the root alone.
     """
+    root = np.asarray(observer_xy, dtype=float).reshape(2)
+    free = _free_tree(
+        float(wrap_angle(course)), tuple(float(a) for a in actions), float(speed), float(dt),
+        int(horizon), float(lattice_km), float(lattice_deg),
+    )
+    # Only keep-out radii within reach of the horizon can make a leg infeasible.
+    near = threats.nearby(root, horizon * speed * dt)
+    hard = near.keepout > 0
+    near = ThreatField(near.centres[hard], near.d_lim[hard], near.keepout[hard])
+    levels = []
+    for level in free:
+        pos = level.position + root
+        children = level.children
+        if near.n_threats and children.size:
+            ends = observer_step(
+                pos[:, None, :], level.course[:, None] + np.asarray(actions)[None, :], speed, dt
+            )
+            clear = leg_feasible(pos[:, None, :], ends, near)
+            children = np.where(clear, children, -1)
+        levels.append(Level(pos, level.course, children))
+    return levels
+
+
+@functools.lru_cache(maxsize=64)
+def _free_tree(
+    course: float,
+    actions: tuple[float, ...],
+    speed: float,
+    dt: float,
+    horizon: int,
+    lattice_km: float,
+    lattice_deg: float,
+) -> tuple[Level, ...]:
+    """The threat-free tree rooted at the origin (arrays read-only: it is shared)."""
+    act = np.array(actions)
     levels: list[Level] = []
-    pos = np.asarray(observer_xy, dtype=float).reshape(1, 2)
-    crs = np.array([float(course)])
-    A = len(actions)
+    pos = np.zeros((1, 2))
+    crs = np.array([course])
+    A = len(act)
     for _ in range(horizon):
-        child_course = wrap_angle(crs[:, None] + actions[None, :])  # (P, A)
-        child_pos = observer_step(pos[:, None, :], child_course, speed, dt)  # (P, A, 2)
-        feasible = leg_feasible(pos[:, None, :], child_pos, threats)  # (P, A)
-        flat = np.flatnonzero(feasible.ravel())
-        cand_pos = child_pos.reshape(-1, 2)[flat]
-        cand_course = child_course.ravel()[flat]
-        children = np.full(pos.shape[0] * A, -1, dtype=np.int64)
-        if flat.size and lattice_km > 0:
+        child_course = wrap_angle(crs[:, None] + act[None, :])  # (P, A)
+        cand_pos = observer_step(pos[:, None, :], child_course, speed, dt).reshape(-1, 2)
+        cand_course = child_course.ravel()
+        if lattice_km > 0:
             keys = _merge_keys(cand_pos, cand_course, lattice_km, lattice_deg)
             _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
             # np.unique sorts by key; renumber by first occurrence so that node order
@@ -123,12 +162,18 @@ def build_tree(
             order = np.argsort(first, kind="stable")
             rank = np.empty_like(order)
             rank[order] = np.arange(order.size)
-            children[flat] = rank[inverse.ravel()]
+            children = rank[inverse.ravel()]
             keep = first[order]
             cand_pos, cand_course = cand_pos[keep], cand_course[keep]
         else:
-            children[flat] = np.arange(flat.size)
-        levels.append(Level(pos, crs, children.reshape(-1, A)))
+            children = np.arange(cand_course.size)
+        levels.append(_frozen(Level(pos, crs, children.reshape(-1, A).astype(np.int64))))
         pos, crs = cand_pos, cand_course
-    levels.append(Level(pos, crs, np.empty((pos.shape[0], 0), dtype=np.int64)))
-    return levels
+    levels.append(_frozen(Level(pos, crs, np.empty((pos.shape[0], 0), dtype=np.int64))))
+    return tuple(levels)
+
+
+def _frozen(level: Level) -> Level:
+    for a in (level.position, level.course, level.children):
+        a.flags.writeable = False
+    return level

@@ -29,6 +29,7 @@ Decisions the paper leaves open
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -37,9 +38,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bearingsonly.models.target import MotionModel
+from bearingsonly.planning.kernels import induction_level, information_rewards
 from bearingsonly.planning.lattice import Level, build_tree
 from bearingsonly.quantization import Quantization, quantize_process
-from bearingsonly.reward import RewardModel, stage_reward, terminal_reward
+from bearingsonly.reward import (
+    RANGE_FLOOR_KM,
+    RewardModel,
+    leg_threat_cost,
+    stage_reward,
+    terminal_reward,
+)
 
 __all__ = [
     "DEAD_END",
@@ -48,6 +56,7 @@ __all__ = [
     "backward_induction",
     "expected_action_values",
     "plan",
+    "solve",
     "stage_rewards",
     "terminal_values",
 ]
@@ -90,7 +99,7 @@ class PlanningProblem:
     terminal: Literal["cost_to_go", "none"] = "cost_to_go"
     grid_points: int = 32
     samples: int = 2000
-    lattice_km: float = 0.25
+    lattice_km: float = 1.0
     lattice_deg: float = 1.0
     quantization: Literal["affine", "clvq"] = "affine"
 
@@ -238,6 +247,59 @@ def backward_induction(
     return q_values
 
 
+def solve(
+    levels: list[Level],
+    grids: NDArray[np.float64],
+    transitions: NDArray[np.float64],
+    terminal: NDArray[np.float64],
+    problem: PlanningProblem,
+) -> tuple[list[NDArray[np.float64]], dict[str, float]]:
+    """Stage rewards and backward induction with the compiled kernels.
+
+    The same result as :func:`stage_rewards` followed by :func:`backward_induction`
+    (to round-off), level by level so that only ``Q_t`` is kept.
+
+    Returns
+    -------
+    q_values : list of ndarray, ``(P_t, A, N)``
+    spent : dict
+        Seconds spent evaluating rewards (``"reward"``).
+    """
+    H = len(levels) - 1
+    actions = problem.actions
+    reward = problem.reward
+    step_km = problem.speed * problem.dt
+    V = terminal
+    q_values: list[NDArray[np.float64]] = [np.empty(0)] * H
+    spent = 0.0
+    for t in range(H - 1, -1, -1):
+        level = levels[t]
+        P, A, N = level.size, actions.shape[0], grids.shape[1]
+        start = time.perf_counter()
+        xy, vel = _target_legs(grids[t])
+        info = np.empty((P, A, N))
+        information_rewards(
+            level.position, level.course, actions, np.ascontiguousarray(xy),
+            np.ascontiguousarray(vel), step_km, problem.dt, reward.information_coefficient,
+            reward.substeps, RANGE_FLOOR_KM**2, info,
+        )
+        threat = leg_threat_cost(
+            reward, level.position[:, None, :], level.course[:, None] + actions[None, :],
+            problem.speed, problem.dt,
+        )
+        spent += time.perf_counter() - start
+        expected = V @ transitions[t].T
+        if expected.shape[0] == 0:  # every leg of this level is infeasible
+            expected = np.full((1, N), DEAD_END)
+        Q = np.empty((P, A, N))
+        V = np.empty((P, N))
+        induction_level(
+            info, np.ascontiguousarray(threat), level.children, expected, DEAD_END, Q, V
+        )
+        q_values[t] = Q
+    return q_values, {"reward": spent}
+
+
 def plan(
     mean: NDArray[np.float64],
     cov: NDArray[np.float64],
@@ -273,6 +335,10 @@ def plan(
     Plan
     """
     H = problem.horizon if horizon is None else horizon
+    # Threats out of reach of this horizon change nothing; dropping them saves work.
+    local = problem.reward.threats.nearby(observer_xy, H * problem.speed * problem.dt)
+    reward = dataclasses.replace(problem.reward, threats=local)
+    problem = dataclasses.replace(problem, reward=reward)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     quant = quantize_process(
@@ -285,15 +351,16 @@ def plan(
         problem.reward.threats, lattice_km=problem.lattice_km, lattice_deg=problem.lattice_deg,
     )
     t2 = time.perf_counter()
-    rewards = stage_rewards(
-        levels, quant.grids, problem.actions, problem.reward, problem.speed, problem.dt
-    )
     term = terminal_values(
         levels[-1], quant.grids[-1], problem.reward, problem.speed, remaining_s, problem.terminal
     )
-    t3 = time.perf_counter()
-    q_values = backward_induction(levels, rewards, quant.transitions, term)
+    q_values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
     root_values = expected_action_values(q_values[0][0], quant.weights[0])
-    t4 = time.perf_counter()
-    timings.update(quantization=t1 - t0, tree=t2 - t1, reward=t3 - t2, induction=t4 - t3)
+    t3 = time.perf_counter()
+    timings.update(
+        quantization=t1 - t0,
+        tree=t2 - t1,
+        reward=spent["reward"],
+        induction=(t3 - t2) - spent["reward"],
+    )
     return Plan(levels, quant, q_values, root_values, timings)

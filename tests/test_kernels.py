@@ -1,0 +1,69 @@
+"""The compiled planner kernels agree with the numpy references (STYLE 11)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from bearingsonly.models import ConstantVelocity
+from bearingsonly.planning.lattice import build_tree
+from bearingsonly.planning.mdp import (
+    PlanningProblem,
+    backward_induction,
+    plan,
+    solve,
+    stage_rewards,
+    terminal_values,
+)
+from bearingsonly.quantization import quantize_process
+from bearingsonly.reward import RewardModel
+from bearingsonly.threats import ThreatField
+
+THREATS = ThreatField(
+    centres=np.array([[3.0, 4.0], [-4.0, 2.0], [6.0, -1.0]]),
+    d_lim=np.array([20.0, 5.0, 20.0]), keepout=np.array([1.5, 0.0, 1.0]),
+)
+PROBLEM = PlanningProblem(
+    motion=ConstantVelocity(10.0, 1e-9),
+    reward=RewardModel(sigma=np.deg2rad(0.5), epsilon=0.001, substeps=3, threats=THREATS),
+    actions=np.deg2rad(np.linspace(-60, 60, 7)),
+    speed=0.1, dt=10.0, horizon=6, grid_points=16, samples=500, lattice_km=0.5,
+)
+MEAN = np.array([20.0, 25.0, -0.01, 0.0])
+COV = np.diag([16.0, 16.0, 1e-5, 1e-5])
+
+
+def test_solve_equals_numpy_stage_rewards_and_backward_induction():
+    quant = quantize_process(MEAN, COV, PROBLEM.motion, PROBLEM.horizon, 16, 500,
+                             rng=np.random.default_rng(0))
+    levels = build_tree(np.zeros(2), 0.7, PROBLEM.actions, 0.1, 10.0, PROBLEM.horizon, THREATS,
+                        lattice_km=0.5)
+    assert any((lv.children < 0).any() for lv in levels[:-1])  # keep-out prunes some legs
+    term = terminal_values(levels[-1], quant.grids[-1], PROBLEM.reward, 0.1, 900.0, "cost_to_go")
+    ref = backward_induction(
+        levels, stage_rewards(levels, quant.grids, PROBLEM.actions, PROBLEM.reward, 0.1, 10.0),
+        quant.transitions, term,
+    )
+    got, _ = solve(levels, quant.grids, quant.transitions, term, PROBLEM)
+    for r, g in zip(ref, got, strict=True):
+        np.testing.assert_array_equal(np.isinf(r), np.isinf(g))
+        # Same formula, other operation order: round-off only (values ~1e-2..1e0).
+        np.testing.assert_allclose(g[np.isfinite(g)], r[np.isfinite(r)], rtol=1e-11, atol=1e-14)
+
+
+def test_plan_is_translation_invariant():
+    # Shifting observer, target and threats by 100 km changes nothing but round-off
+    # (the lattice is anchored at the root; only relative geometry enters the reward).
+    shift = np.array([100.0, -100.0])
+    moved = dataclasses.replace(
+        PROBLEM,
+        reward=dataclasses.replace(PROBLEM.reward, threats=ThreatField(
+            THREATS.centres + shift, THREATS.d_lim, THREATS.keepout)),
+    )
+    a = plan(MEAN, COV, np.zeros(2), 0.7, PROBLEM, remaining_s=500.0,
+             rng=np.random.default_rng(4))
+    mean_b = MEAN.copy()
+    mean_b[:2] += shift
+    b = plan(mean_b, COV, shift, 0.7, moved, remaining_s=500.0, rng=np.random.default_rng(4))
+    np.testing.assert_allclose(b.root_values, a.root_values, rtol=1e-9)
