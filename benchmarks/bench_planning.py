@@ -1,0 +1,94 @@
+"""Planning latency at the paper's settings, its breakdown and memory; the exact tree.
+
+Paper settings (section 7): horizon T = 120 s (12 steps of 10 s), N = 32 grid
+points, 7 actions over ±60°, M = 2000 samples; the scenario 4 geometry at its
+first decision (target 141 km away). Each plan gets a fresh rng, so the
+quantization is redrawn every time, as in a run. Numba kernels and the cached
+standard-normal grid and tree are warmed up first (a run pays them once).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import time
+import tracemalloc
+
+import numpy as np
+
+from bearingsonly.planning.mdp import plan
+from bearingsonly.scenarios import resolve_scenario
+from bearingsonly.simulation import planning_problem
+from benchmarks import markdown_table
+
+PLANS = 25
+
+
+def _plans(problem, mean, cov, xy, course, remaining_s, repeats):
+    plan(mean, cov, xy, course, problem, remaining_s=remaining_s, rng=np.random.default_rng(0))
+    walls, parts, nodes = [], [], 0
+    for i in range(repeats):
+        start = time.perf_counter()
+        p = plan(mean, cov, xy, course, problem, remaining_s=remaining_s,
+                 rng=np.random.default_rng(i + 1))
+        walls.append(time.perf_counter() - start)
+        parts.append(p.timings)
+        nodes = sum(level.size for level in p.levels)
+    breakdown = {k: statistics.median(t[k] for t in parts) for k in parts[0]}
+    return statistics.median(walls), breakdown, nodes, p
+
+
+def _peak_memory(problem, mean, cov, xy, course, remaining_s) -> float:
+    tracemalloc.start()
+    plan(mean, cov, xy, course, problem, remaining_s=remaining_s, rng=np.random.default_rng(99))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def main() -> str:
+    scenario = resolve_scenario("scenario4")
+    problem = planning_problem(scenario)
+    mean = scenario.initial_target_state()
+    cov = scenario.prior_cov()
+    xy, course = scenario.observer_position(), scenario.observer_course()
+    remaining = (scenario.steps - problem.horizon) * scenario.dt_s
+
+    rows = []
+    cases = [
+        ("merged, 12 steps (paper)", problem, PLANS),
+        ("merged, 5 steps", dataclasses.replace(problem, horizon=5), PLANS),
+        ("exact tree, 5 steps", dataclasses.replace(problem, horizon=5, lattice_km=0.0), 5),
+    ]
+    results = {}
+    for label, prob, reps in cases:
+        wall, parts, nodes, last = _plans(prob, mean, cov, xy, course, remaining, reps)
+        mem = _peak_memory(prob, mean, cov, xy, course, remaining)
+        results[label] = last
+        rows.append([
+            label, f"{wall * 1e3:.1f}", f"{parts['quantization'] * 1e3:.1f}",
+            f"{parts['tree'] * 1e3:.1f}", f"{parts['reward'] * 1e3:.1f}",
+            f"{parts['induction'] * 1e3:.1f}", f"{nodes}", f"{mem:.0f}",
+        ])
+    table = markdown_table(
+        ["plan", "median ms", "quantization", "tree", "reward", "induction", "nodes",
+         "peak MiB"],
+        rows,
+    )
+    exact = results["exact tree, 5 steps"].root_values
+    merged = results["merged, 5 steps"].root_values
+    choice = int(np.argmax(merged))
+    finite = exact[np.isfinite(exact)]
+    loss = exact.max() - exact[choice]
+    goal = float(rows[0][1])
+    notes = [
+        f"Median of {PLANS} plans (5 for the exact tree); columns after the first are the "
+        "median of each stage (ms). `reward` is the stage-reward evaluation (information "
+        "kernel and threat term), `induction` the backward induction and root values.",
+        f"Goal ≤ 50 ms per plan on one core: measured {goal:.1f} ms "
+        f"({'met' if goal <= 50 else f'{goal / 50:.1f}x over'}).",
+        f"Value lost by merging (1 km lattice) at 5 steps, same quantization seed: the merged "
+        f"plan picks action {choice}, worth {loss:.3g} less than the exact optimum "
+        f"(the seven exact root values span {finite.max() - finite.min():.3g}).",
+    ]
+    return table + "\n\n" + "\n\n".join(notes) + "\n"
