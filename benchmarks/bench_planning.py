@@ -16,10 +16,10 @@ import tracemalloc
 
 import numpy as np
 
-from bearingsonly.planning.mdp import plan
+from bearingsonly.planning.mdp import _leg_rewards, plan
 from bearingsonly.scenarios import resolve_scenario
 from bearingsonly.simulation import planning_problem
-from benchmarks import markdown_table
+from benchmarks import markdown_table, median_time
 
 PLANS = 25
 
@@ -36,6 +36,17 @@ def _plans(problem, mean, cov, xy, course, remaining_s, repeats):
         nodes = sum(level.size for level in p.levels)
     breakdown = {k: statistics.median(t[k] for t in parts) for k in parts[0]}
     return statistics.median(walls), breakdown, nodes, p
+
+
+def _information_alone(p) -> float:
+    """Median time of the information term alone over the plan's tree (unfused kernel)."""
+    levels, grids = p.levels, p.quantization.grids
+
+    def run():
+        for t, level in enumerate(levels[:-1]):
+            _leg_rewards(level, grids[t], p.problem)
+
+    return median_time(run, 5)[0]
 
 
 def _peak_memory(problem, mean, cov, xy, course, remaining_s) -> float:
@@ -65,14 +76,16 @@ def main() -> str:
         wall, parts, nodes, last = _plans(prob, mean, cov, xy, course, remaining, reps)
         mem = _peak_memory(prob, mean, cov, xy, course, remaining)
         results[label] = last
+        info = _information_alone(last)
         rows.append([
             label, f"{wall * 1e3:.1f}", f"{parts['quantization'] * 1e3:.1f}",
-            f"{parts['tree'] * 1e3:.1f}", f"{parts['reward'] * 1e3:.1f}",
-            f"{parts['induction'] * 1e3:.1f}", f"{nodes}", f"{mem:.0f}",
+            f"{parts['tree'] * 1e3:.1f}", f"{parts['threat'] * 1e3:.1f}",
+            f"{parts['induction'] * 1e3:.1f}", f"{info * 1e3:.1f}",
+            f"{parts['root'] * 1e3:.1f}", f"{nodes}", f"{mem:.0f}",
         ])
     table = markdown_table(
-        ["plan", "median ms", "quantization", "tree", "reward", "induction", "nodes",
-         "peak MiB"],
+        ["plan", "median ms", "quantization", "tree", "threat term", "rewards + induction",
+         "(information alone)", "root", "nodes", "peak MiB"],
         rows,
     )
     exact = results["exact tree, 5 steps"].root_values
@@ -82,9 +95,12 @@ def main() -> str:
     loss = exact.max() - exact[choice]
     goal = float(rows[0][1])
     notes = [
-        f"Median of {PLANS} plans (5 for the exact tree); columns after the first are the "
-        "median of each stage (ms). `reward` is the stage-reward evaluation (information "
-        "kernel and threat term), `induction` the backward induction and root values.",
+        f"Median of {PLANS} plans (5 for the exact tree); the stage columns are medians "
+        "(ms). The information term of the stage reward is computed inside the backward-"
+        "induction kernel (fused, never stored): `rewards + induction` is that kernel; "
+        "`(information alone)` times the unfused information kernel over the same tree "
+        "(it includes the threat term too), to show the split. `root` recomputes Q at the "
+        "root from the values.",
         f"Goal ≤ 50 ms per plan on one core: measured {goal:.1f} ms "
         f"({'met' if goal <= 50 else f'{goal / 50:.1f}x over'}).",
         f"Value lost by merging (1 km lattice) at 5 steps, same quantization seed: the merged "

@@ -9,6 +9,7 @@ import numpy as np
 from bearingsonly.models import ConstantVelocity
 from bearingsonly.planning.lattice import build_tree
 from bearingsonly.planning.mdp import (
+    DEAD_END,
     PlanningProblem,
     backward_induction,
     plan,
@@ -46,10 +47,27 @@ def test_solve_equals_numpy_stage_rewards_and_backward_induction():
         quant.transitions, term,
     )
     got, _ = solve(levels, quant.grids, quant.transitions, term, PROBLEM)
-    for r, g in zip(ref, got, strict=True):
-        np.testing.assert_array_equal(np.isinf(r), np.isinf(g))
+    np.testing.assert_array_equal(got[-1], term)
+    for t, (q, v) in enumerate(zip(ref, got[:-1], strict=True)):
+        # V_t = max over feasible actions of Q_t; dead ends get DEAD_END in both.
+        expected = np.where(np.isfinite(q.max(axis=1)), q.max(axis=1), DEAD_END)
         # Same formula, other operation order: round-off only (values ~1e-2..1e0).
-        np.testing.assert_allclose(g[np.isfinite(g)], r[np.isfinite(r)], rtol=1e-11, atol=1e-14)
+        np.testing.assert_allclose(v, expected, rtol=1e-11, atol=1e-14, err_msg=f"level {t}")
+
+
+def test_q_row_equals_numpy_q_values():
+    p = plan(MEAN, COV, np.zeros(2), 0.7, PROBLEM, remaining_s=900.0,
+             rng=np.random.default_rng(0))
+    quant = p.quantization
+    term = terminal_values(p.levels[-1], quant.grids[-1], p.problem.reward, 0.1, 900.0,
+                           "cost_to_go")
+    rewards = stage_rewards(p.levels, quant.grids, PROBLEM.actions, p.problem.reward, 0.1, 10.0)
+    ref = backward_induction(p.levels, rewards, quant.transitions, term)
+    for t, node in [(0, 0), (2, 5), (5, 17)]:
+        got = p.q_row(t, node)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(ref[t][node]))
+        f = np.isfinite(got)
+        np.testing.assert_allclose(got[f], ref[t][node][f], rtol=1e-11, atol=1e-14)
 
 
 def test_plan_is_translation_invariant():

@@ -409,9 +409,17 @@ def information_rate_perpendicular(
     ndarray, shape (...)
         Rate (angle-unit^-1 km^-2 s^-1), range floored at ``RANGE_FLOOR_KM``.
     """
-    d = np.asarray(target_xy, dtype=float) - np.asarray(observer_xy, dtype=float)
-    r = np.maximum(np.hypot(d[..., 0], d[..., 1]), RANGE_FLOOR_KM)
-    return model.information_coefficient * speed / (r * r * r)
+    t = np.asarray(target_xy, dtype=float)
+    o = np.asarray(observer_xy, dtype=float)
+    # Component-wise (no (..., 2) temporary) and sqrt of the sum of squares rather
+    # than np.hypot (~15x slower here; no overflow risk at km scales).
+    dx = t[..., 0] - o[..., 0]
+    dy = t[..., 1] - o[..., 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    r2 = np.maximum(dx, RANGE_FLOOR_KM**2)
+    return model.information_coefficient * speed / (r2 * np.sqrt(r2))
 
 
 def terminal_reward(

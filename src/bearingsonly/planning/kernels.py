@@ -1,10 +1,11 @@
-"""Compiled inner loops of the MDP: stage rewards and one backward-induction step.
+"""Compiled inner loops of the MDP: stage rewards fused with backward induction.
 
 The planner evaluates the information term of (23) for every (node, action,
 cell) of the horizon tree — millions of elements per plan — and folds it into
-``Q_t`` and ``V_t``. In numpy each of those is a dozen full-size passes over
-memory; here each is one loop nest compiled by numba (``cache=True``: compiled
-once per machine, then loaded). The arithmetic is that of
+``V_t``. In numpy that is a dozen full-size passes over memory (and as many
+fresh allocations); here it is one loop nest compiled by numba (``cache=True``:
+compiled once per machine, then loaded) that stores neither the rewards nor
+``Q_t``. The arithmetic is that of
 :func:`bearingsonly.reward.stage_reward` (midpoint rule on ``|ρ₀ × Δρ| / r⁴`` over
 ``S`` sub-steps, range floored at ``RANGE_FLOOR_KM``) and of
 :func:`bearingsonly.planning.mdp.backward_induction`; ``tests/test_kernels.py``
@@ -17,10 +18,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["induction_level", "information_rewards"]
+__all__ = ["fused_level", "information_rewards"]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def information_rewards(
     node_xy: NDArray[np.float64],
     node_course: NDArray[np.float64],
@@ -90,49 +91,82 @@ def information_rewards(
                 out[p, a, i] = k * abs(x0[i] * dy[i] - y0[i] * dx[i]) * acc[i]
 
 
-@njit(cache=True, nogil=True)
-def induction_level(
-    info: NDArray[np.float64],
+@njit(cache=True, nogil=True, error_model="numpy")
+def fused_level(
+    node_xy: NDArray[np.float64],
+    node_course: NDArray[np.float64],
+    actions: NDArray[np.float64],
+    grid_xy: NDArray[np.float64],
+    grid_vel: NDArray[np.float64],
     threat: NDArray[np.float64],
     children: NDArray[np.int64],
     expected: NDArray[np.float64],
+    step_km: float,
+    dt: float,
+    coef: float,
+    substeps: int,
+    floor2: float,
     dead_end: float,
-    q_out: NDArray[np.float64],
     v_out: NDArray[np.float64],
 ) -> None:
-    """One level of backward induction (30)–(32).
+    """One level of backward induction (30)–(32) with its stage rewards, values only.
 
-    ``Q[p, a, i] = info[p, a, i] − threat[p, a] + expected[children[p, a], i]``,
-    ``-inf`` where ``children[p, a] < 0``; ``V[p, i] = max_a Q[p, a, i]``, or
-    ``dead_end`` when no action is feasible.
+    ``V[p, i] = max_a (info(p, a, i) − threat[p, a] + expected[children[p, a], i])``
+    over the feasible actions (``children >= 0``), ``dead_end`` when there is none;
+    ``info`` is computed as in :func:`information_rewards` and never stored.
 
     Parameters
     ----------
-    info : ndarray, shape (P, A, N)
+    node_xy, node_course, actions, grid_xy, grid_vel, step_km, dt, coef, substeps, floor2
+        As in :func:`information_rewards`.
     threat : ndarray, shape (P, A)
+        Threat term of each leg.
     children : ndarray of int, shape (P, A)
+        Next-level node of each leg, ``-1`` if infeasible.
     expected : ndarray, shape (P', N)
         ``Σ_j P^t_ij V_{t+1}(n', j)`` for every next-level node ``n'``.
     dead_end : float
-    q_out : ndarray, shape (P, A, N)
     v_out : ndarray, shape (P, N)
     """
-    P, A, N = info.shape
+    P = node_xy.shape[0]
+    A = actions.shape[0]
+    N = grid_xy.shape[0]
+    inv_s = 1.0 / substeps
+    k = coef * inv_s
+    x0 = np.empty(N)
+    y0 = np.empty(N)
+    dx = np.empty(N)
+    dy = np.empty(N)
+    acc = np.empty(N)
+    best = np.empty(N)
     for p in range(P):
         for i in range(N):
-            v_out[p, i] = -np.inf
+            x0[i] = grid_xy[i, 0] - node_xy[p, 0]
+            y0[i] = grid_xy[i, 1] - node_xy[p, 1]
+            best[i] = -np.inf
         for a in range(A):
             child = children[p, a]
             if child < 0:
-                for i in range(N):
-                    q_out[p, a, i] = -np.inf
                 continue
-            th = threat[p, a]
+            c = node_course[p] + actions[a]
+            ox = step_km * np.cos(c)
+            oy = step_km * np.sin(c)
             for i in range(N):
-                q = info[p, a, i] - th + expected[child, i]
-                q_out[p, a, i] = q
-                if q > v_out[p, i]:
-                    v_out[p, i] = q
+                dx[i] = grid_vel[i, 0] * dt - ox
+                dy[i] = grid_vel[i, 1] * dt - oy
+                acc[i] = 0.0
+            for j in range(substeps):
+                f = (j + 0.5) * inv_s
+                for i in range(N):
+                    mx = x0[i] + f * dx[i]
+                    my = y0[i] + f * dy[i]
+                    r2 = mx * mx + my * my
+                    r2 = r2 if r2 > floor2 else floor2
+                    acc[i] += 1.0 / (r2 * r2)
+            th = threat[p, a]
+            # Branch-free select on a local row, so that the loop compiles to SIMD.
+            for i in range(N):
+                q = k * abs(x0[i] * dy[i] - y0[i] * dx[i]) * acc[i] - th + expected[child, i]
+                best[i] = q if q > best[i] else best[i]
         for i in range(N):
-            if v_out[p, i] == -np.inf:
-                v_out[p, i] = dead_end
+            v_out[p, i] = best[i] if best[i] > -np.inf else dead_end

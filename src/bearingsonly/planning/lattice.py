@@ -4,8 +4,9 @@ A node is an observer (position, course) at a step of the horizon. Each of the
 ``A`` actions (course changes) leads to a child one step of (27) later. The full
 tree has ``A^H`` leaves (7¹² for the paper's T = 120 s), so nodes whose position
 falls in the same ``lattice_km`` cell and whose course falls in the same
-``lattice_deg`` bin are merged into one node (DESIGN §7); the lattice is anchored at the root, so a
-plan does not change when the whole scene is shifted. The representative of a
+``lattice_deg`` bin are merged into one node (DESIGN §7); the lattice is anchored at the root and
+aligned with its course, so a plan does not change when the whole scene is
+shifted or rotated. The representative of a
 merged node is the first child that reached it (a deterministic choice). With
 ``lattice_km = 0`` nothing merges and the tree is exact.
 
@@ -83,10 +84,12 @@ def build_tree(
 ) -> list[Level]:
     """Expand the observer tree ``horizon`` steps from ``(observer_xy, course)``.
 
-    The tree's shape does not depend on where it starts: it is built once per
-    (course, actions, speed, dt, horizon, lattice) relative to the root, with the
-    lattice anchored at the root, and cached; a call shifts it to ``observer_xy``
-    and marks the legs that enter a keep-out radius infeasible (children ``-1``).
+    The tree's shape does not depend on where it starts nor on the initial
+    course: it is built once per (actions, speed, dt, horizon, lattice) at the
+    origin with course 0 — the merging lattice is anchored at the root and
+    aligned with its course — and cached; a call rotates it by ``course``,
+    shifts it to ``observer_xy`` and marks the legs that enter a keep-out radius
+    infeasible (children ``-1``).
     Nodes reachable only through infeasible legs stay in the tree, unreachable.
 
     Parameters
@@ -113,30 +116,32 @@ def build_tree(
     """
     root = np.asarray(observer_xy, dtype=float).reshape(2)
     free = _free_tree(
-        float(wrap_angle(course)), tuple(float(a) for a in actions), float(speed), float(dt),
-        int(horizon), float(lattice_km), float(lattice_deg),
+        tuple(float(a) for a in actions), float(speed), float(dt), int(horizon),
+        float(lattice_km), float(lattice_deg),
     )
+    c, s = np.cos(course), np.sin(course)
+    rotation = np.array([[c, -s], [s, c]])
     # Only keep-out radii within reach of the horizon can make a leg infeasible.
     near = threats.nearby(root, horizon * speed * dt)
     hard = near.keepout > 0
     near = ThreatField(near.centres[hard], near.d_lim[hard], near.keepout[hard])
     levels = []
     for level in free:
-        pos = level.position + root
+        pos = level.position @ rotation.T + root
+        crs = wrap_angle(level.course + course)
         children = level.children
         if near.n_threats and children.size:
             ends = observer_step(
-                pos[:, None, :], level.course[:, None] + np.asarray(actions)[None, :], speed, dt
+                pos[:, None, :], crs[:, None] + np.asarray(actions)[None, :], speed, dt
             )
             clear = leg_feasible(pos[:, None, :], ends, near)
             children = np.where(clear, children, -1)
-        levels.append(Level(pos, level.course, children))
+        levels.append(Level(pos, crs, children))
     return levels
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=16)
 def _free_tree(
-    course: float,
     actions: tuple[float, ...],
     speed: float,
     dt: float,
@@ -144,11 +149,11 @@ def _free_tree(
     lattice_km: float,
     lattice_deg: float,
 ) -> tuple[Level, ...]:
-    """The threat-free tree rooted at the origin (arrays read-only: it is shared)."""
+    """The threat-free tree rooted at the origin with course 0 (read-only: it is shared)."""
     act = np.array(actions)
     levels: list[Level] = []
     pos = np.zeros((1, 2))
-    crs = np.array([course])
+    crs = np.zeros(1)
     A = len(act)
     for _ in range(horizon):
         child_course = wrap_angle(crs[:, None] + act[None, :])  # (P, A)

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bearingsonly.models.target import MotionModel
-from bearingsonly.planning.kernels import induction_level, information_rewards
+from bearingsonly.planning.kernels import fused_level, information_rewards
 from bearingsonly.planning.lattice import Level, build_tree
 from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.reward import (
@@ -106,35 +106,53 @@ class PlanningProblem:
 
 @dataclass(frozen=True)
 class Plan:
-    """A solved horizon: the tree, the chain and the action values.
+    """A solved horizon: the tree, the chain and the state values.
+
+    Only the values ``V_t (P_t, N)`` are kept (``A`` times less memory than
+    ``Q_t``); the action values of the one node the observer is at are
+    recomputed from them on demand (:meth:`q_row`), with the same kernel.
 
     Attributes
     ----------
     levels : list of Level, length H + 1
     quantization : Quantization
-    q_values : list of ndarray, length H
-        ``Q_t`` of shape ``(P_t, A, N)``; ``-inf`` for infeasible actions.
+    values : list of ndarray, length H + 1
+        ``V_t`` of shape ``(P_t, N)``; ``values[H]`` is the terminal reward.
+    problem : PlanningProblem
+        The problem solved (threats restricted to the horizon's reach).
     root_values : ndarray, shape (A,)
-        ``Σ_i p_0(i) Q_0(root, a, i)``.
+        ``Σ_i p_0(i) Q_0(root, a, i)``; ``-inf`` for infeasible actions.
     timings : dict
         Seconds spent in ``quantization``, ``tree``, ``reward``, ``induction``.
     """
 
     levels: list[Level]
     quantization: Quantization
-    q_values: list[NDArray[np.float64]]
+    values: list[NDArray[np.float64]]
+    problem: PlanningProblem
     root_values: NDArray[np.float64]
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def horizon(self) -> int:
-        return len(self.q_values)
+        return len(self.values) - 1
+
+    def q_row(self, t: int, node: int) -> NDArray[np.float64]:
+        """``Q_t(node, a, i)`` of one node, shape ``(A, N)``; ``-inf`` if infeasible."""
+        level = self.levels[t]
+        sub = Level(level.position[node : node + 1], level.course[node : node + 1],
+                    level.children[node : node + 1])
+        expected = _expected(self.values[t + 1], self.quantization.transitions[t])
+        info, threat = _leg_rewards(sub, self.quantization.grids[t], self.problem)
+        q = info[0] - threat[0][:, None] + expected[np.maximum(sub.children[0], 0)]
+        q[sub.children[0] < 0] = -np.inf
+        return q
 
     def action_values(
         self, t: int, node: int, cell_weights: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """``Σ_i p(i) Q_t(node, a, i)`` for cell weights ``p (N,)``; -inf if infeasible."""
-        return expected_action_values(self.q_values[t][node], cell_weights)
+        return expected_action_values(self.q_row(t, node), cell_weights)
 
 
 def expected_action_values(
@@ -247,6 +265,37 @@ def backward_induction(
     return q_values
 
 
+def _expected(V: NDArray[np.float64], transition: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``Σ_j P_ij V(n', j)`` for every node ``n'`` of the next level, ``(P', N)``."""
+    expected = V @ transition.T
+    if expected.shape[0] == 0:  # every leg of the level above is infeasible
+        expected = np.full((1, V.shape[1]), DEAD_END)
+    return expected
+
+
+def _leg_rewards(
+    level: Level, grid: NDArray[np.float64], problem: PlanningProblem
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Information ``(P, A, N)`` and threat ``(P, A)`` terms of a level's legs (kernel)."""
+    actions, reward = problem.actions, problem.reward
+    xy, vel = _target_legs(grid)
+    info = np.empty((level.size, actions.shape[0], grid.shape[0]))
+    information_rewards(
+        level.position, level.course, actions, np.ascontiguousarray(xy),
+        np.ascontiguousarray(vel), problem.speed * problem.dt, problem.dt,
+        reward.information_coefficient, reward.substeps, RANGE_FLOOR_KM**2, info,
+    )
+    return info, _level_threat(level, problem)
+
+
+def _level_threat(level: Level, problem: PlanningProblem) -> NDArray[np.float64]:
+    course = level.course[:, None] + problem.actions[None, :]
+    threat = leg_threat_cost(
+        problem.reward, level.position[:, None, :], course, problem.speed, problem.dt
+    )
+    return np.ascontiguousarray(np.broadcast_to(threat, course.shape))
+
+
 def solve(
     levels: list[Level],
     grids: NDArray[np.float64],
@@ -254,50 +303,37 @@ def solve(
     terminal: NDArray[np.float64],
     problem: PlanningProblem,
 ) -> tuple[list[NDArray[np.float64]], dict[str, float]]:
-    """Stage rewards and backward induction with the compiled kernels.
+    """Backward induction with the stage rewards computed inside the compiled kernel.
 
-    The same result as :func:`stage_rewards` followed by :func:`backward_induction`
-    (to round-off), level by level so that only ``Q_t`` is kept.
+    The same values as :func:`stage_rewards` followed by :func:`backward_induction`
+    (to round-off), without ever storing the stage rewards or ``Q_t``.
 
     Returns
     -------
-    q_values : list of ndarray, ``(P_t, A, N)``
+    values : list of ndarray, length H + 1
+        ``V_t (P_t, N)``, ``values[H] = terminal``.
     spent : dict
-        Seconds spent evaluating rewards (``"reward"``).
+        Seconds spent on the threat term (``"threat"``), the rest being the kernel.
     """
     H = len(levels) - 1
-    actions = problem.actions
     reward = problem.reward
-    step_km = problem.speed * problem.dt
-    V = terminal
-    q_values: list[NDArray[np.float64]] = [np.empty(0)] * H
+    values: list[NDArray[np.float64]] = [np.empty(0)] * H + [terminal]
     spent = 0.0
     for t in range(H - 1, -1, -1):
         level = levels[t]
-        P, A, N = level.size, actions.shape[0], grids.shape[1]
         start = time.perf_counter()
-        xy, vel = _target_legs(grids[t])
-        info = np.empty((P, A, N))
-        information_rewards(
-            level.position, level.course, actions, np.ascontiguousarray(xy),
-            np.ascontiguousarray(vel), step_km, problem.dt, reward.information_coefficient,
-            reward.substeps, RANGE_FLOOR_KM**2, info,
-        )
-        threat = leg_threat_cost(
-            reward, level.position[:, None, :], level.course[:, None] + actions[None, :],
-            problem.speed, problem.dt,
-        )
+        threat = _level_threat(level, problem)
         spent += time.perf_counter() - start
-        expected = V @ transitions[t].T
-        if expected.shape[0] == 0:  # every leg of this level is infeasible
-            expected = np.full((1, N), DEAD_END)
-        Q = np.empty((P, A, N))
-        V = np.empty((P, N))
-        induction_level(
-            info, np.ascontiguousarray(threat), level.children, expected, DEAD_END, Q, V
+        xy, vel = _target_legs(grids[t])
+        V = np.empty((level.size, grids.shape[1]))
+        fused_level(
+            level.position, level.course, problem.actions, np.ascontiguousarray(xy),
+            np.ascontiguousarray(vel), threat, level.children,
+            _expected(values[t + 1], transitions[t]), problem.speed * problem.dt, problem.dt,
+            reward.information_coefficient, reward.substeps, RANGE_FLOOR_KM**2, DEAD_END, V,
         )
-        q_values[t] = Q
-    return q_values, {"reward": spent}
+        values[t] = V
+    return values, {"threat": spent}
 
 
 def plan(
@@ -354,13 +390,16 @@ def plan(
     term = terminal_values(
         levels[-1], quant.grids[-1], problem.reward, problem.speed, remaining_s, problem.terminal
     )
-    q_values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
-    root_values = expected_action_values(q_values[0][0], quant.weights[0])
+    values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
     t3 = time.perf_counter()
+    result = Plan(levels, quant, values, problem, np.empty(0))
+    root_values = expected_action_values(result.q_row(0, 0), quant.weights[0])
+    t4 = time.perf_counter()
     timings.update(
         quantization=t1 - t0,
         tree=t2 - t1,
-        reward=spent["reward"],
-        induction=(t3 - t2) - spent["reward"],
+        threat=spent["threat"],
+        induction=(t3 - t2) - spent["threat"],
+        root=t4 - t3,
     )
-    return Plan(levels, quant, q_values, root_values, timings)
+    return dataclasses.replace(result, root_values=root_values, timings=timings)
