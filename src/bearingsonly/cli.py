@@ -1,0 +1,305 @@
+"""The ``bearingsonly`` command line.
+
+Commands::
+
+    bearingsonly run SCENARIO [--runs N] [--seed S] [--strategies mdp,random,fixed]
+                     [--filters ckf] [--workers W] [--scheduler ADDRESS] [--out DIR]
+                     [--resume] [--no-report]
+    bearingsonly scenarios
+    bearingsonly validate FILE
+    bearingsonly reproduce [--runs 100] [--out DIR] [--workers W] [--seed S]
+
+``SCENARIO`` is a TOML path or a built-in name (``bearingsonly scenarios`` lists them).
+``run`` shows a progress bar on standard error when it is a terminal and prints one
+summary table on standard output at the end; its files are described in
+:mod:`bearingsonly.montecarlo`. After the campaign it writes the HTML report
+(:func:`bearingsonly.report.write_report`) unless ``--no-report`` is given.
+
+Exit status: 0 on success; 2 for bad input (a missing or invalid scenario, a bad
+option value, an unknown strategy or filter, an out directory that already holds a
+campaign without ``--resume``, an unreachable scheduler), reported in one line on
+standard error before anything is written; 1 when a run fails (the finished runs are
+kept: continue with ``--resume``); 130 when interrupted.
+
+Decision: ``--workers`` and ``--scheduler`` exclude each other (with a cluster its
+workers run the campaign), rather than one silently ignoring the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from bearingsonly.config import ScenarioError
+from bearingsonly.filters import FILTERS
+from bearingsonly.montecarlo import (
+    CampaignError,
+    RunError,
+    check_cases,
+    check_out_dir,
+    default_out_dir,
+    run_campaign,
+)
+from bearingsonly.planning.strategies import STRATEGIES
+from bearingsonly.scenarios import list_scenarios, resolve_scenario
+
+__all__ = ["format_summary", "main"]
+
+_PROG = "bearingsonly"
+
+
+class _UsageError(Exception):
+    """A command-line mistake: one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block) raised instead of exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise _UsageError(f"{message} (see {self.prog} --help)")
+
+
+def _fail(message: str, status: int = 2) -> int:
+    print(f"{_PROG}: error: {' '.join(message.split())}", file=sys.stderr)
+    return status
+
+
+def _int(option: str, text: str | None, minimum: int) -> int | None:
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise _UsageError(f"{option}: must be an integer (got {text!r})") from None
+    if value < minimum:
+        raise _UsageError(f"{option}: must be >= {minimum} (got {value})")
+    return value
+
+
+def _names(option: str, text: str, registry: Mapping[str, Any], what: str) -> list[str]:
+    names = [part.strip() for part in text.split(",")]
+    if not any(names) or not all(names):
+        raise _UsageError(f"{option}: give a comma-separated list of names (got {text!r})")
+    for name in names:
+        if name not in registry:
+            raise _UsageError(
+                f"{option}: unknown {what} {name!r}; choose from {', '.join(registry)}"
+            )
+    if len(set(names)) != len(names):
+        raise _UsageError(f"{option}: a name is listed twice (got {text!r})")
+    return names
+
+
+# --------------------------------------------------------------------------- table
+
+
+_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("final_rmse_km", "final RMSE", "km"),
+    ("mean_rmse_km", "mean RMSE", "km"),
+    ("final_pcrlb_km", "final PCRLB", "km"),
+    ("fisher_information", "info (19)", ""),
+    ("threat_cost", "threat cost", ""),
+    ("min_threat_distance_km", "min threat dist", "km"),
+    ("keepout_violations", "keep-out viol.", ""),
+    ("nees_mean", "NEES", ""),
+    ("plan_time_ms_median", "plan time", "ms"),
+)
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.4g}"
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    """The summary table printed by ``bearingsonly run`` (one row per case)."""
+    head = ["strategy", "filter", *(f"{t} [{u}]" if u else t for _, t, u in _COLUMNS)]
+    rows = [
+        [str(c["strategy"]), str(c["filter"]), *(_cell(c[k]) for k, _, _ in _COLUMNS)]
+        for c in summary["cases"]
+    ]
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+
+    def line(cells: Sequence[str]) -> str:
+        left = [cells[i].ljust(widths[i]) for i in range(2)]
+        right = [cells[i].rjust(widths[i]) for i in range(2, len(cells))]
+        return "  ".join(left + right).rstrip()
+
+    title = (
+        f"{summary['scenario']}: {summary['runs']} runs, seed {summary['seed']}"
+    )
+    return "\n".join([title, line(head), *(line(r) for r in rows)])
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    try:
+        scenario = resolve_scenario(args.scenario)
+        runs = _int("--runs", args.runs, 1)
+        seed = _int("--seed", args.seed, 0)
+        workers = _int("--workers", args.workers, 1)
+        if workers is not None and args.scheduler is not None:
+            raise _UsageError("--workers: not used with --scheduler (the cluster's workers run)")
+        strategies = _names("--strategies", args.strategies, STRATEGIES, "strategy")
+        filters = _names("--filters", args.filters, FILTERS, "filter")
+        cases = check_cases((s, f) for s in strategies for f in filters)
+        out = Path(args.out) if args.out is not None else default_out_dir(scenario)
+        check_out_dir(out, scenario, seed, cases, args.resume)
+    except ScenarioError as exc:
+        return _fail(str(exc))
+    except CampaignError as exc:
+        return _fail(f"--{exc.key}: {exc.reason}")
+
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=runs, unit="run", desc=scenario.name, file=sys.stderr,
+        disable=not sys.stderr.isatty(), dynamic_ncols=True,
+    )
+
+    def progress(done: int, total: int) -> None:
+        bar.update(done - bar.n)
+
+    try:
+        with bar:
+            result = run_campaign(
+                scenario, runs=runs, seed=seed, cases=cases, workers=workers,
+                scheduler=args.scheduler, out=out, resume=args.resume, progress=progress,
+            )
+    except CampaignError as exc:
+        return _fail(f"--{exc.key}: {exc.reason}")
+    except RunError as exc:
+        return _fail(f"{exc}; the finished runs are kept in {out} (continue with --resume)", 1)
+    except KeyboardInterrupt:
+        _fail(f"interrupted; the finished runs are kept in {out} (continue with --resume)")
+        return 130
+    print(
+        f"{_PROG}: {result.computed} runs computed, {result.reused} resumed; results in {out}",
+        file=sys.stderr,
+    )
+    if not args.no_report:
+        _report(out)
+    print(format_summary(result.summary))
+    return 0
+
+
+def _report(out: Path) -> None:
+    if importlib.util.find_spec("bearingsonly.report") is None:
+        print(f"{_PROG}: note: no report (bearingsonly.report is not available)", file=sys.stderr)
+        return
+    from bearingsonly.report import write_report
+
+    path = write_report(out)
+    print(f"{_PROG}: report: {path}", file=sys.stderr)
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    items = list_scenarios()
+    width = max([0, *(len(name) for name, _ in items)])
+    for name, description in items:
+        print(f"{name.ljust(width)}  {description}".rstrip())
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    try:
+        resolve_scenario(args.file)
+    except ScenarioError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    print(f"{args.file}: ok")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    runs = _int("--runs", args.runs, 1)
+    seed = _int("--seed", args.seed, 0)
+    workers = _int("--workers", args.workers, 1)
+    if importlib.util.find_spec("bearingsonly.reproduce") is None:
+        return _fail("reproduce: not available (bearingsonly.reproduce is missing)")
+    from bearingsonly.reproduce import reproduce
+
+    kwargs: dict[str, Any] = {"runs": runs, "workers": workers, "seed": seed}
+    if args.out is not None:
+        kwargs["out"] = Path(args.out)
+    try:
+        path = reproduce(**kwargs)
+    except ScenarioError as exc:
+        return _fail(str(exc))
+    except CampaignError as exc:
+        return _fail(f"--{exc.key}: {exc.reason}")
+    except RunError as exc:
+        return _fail(str(exc), 1)
+    except KeyboardInterrupt:
+        _fail("interrupted")
+        return 130
+    if path is not None:
+        print(path)
+    return 0
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _parser() -> _Parser:
+    parser = _Parser(
+        prog=_PROG,
+        description="Observer maneuver planning for bearing-only tracking: Monte Carlo "
+        "campaigns, scenarios and reports.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    run = sub.add_parser("run", help="run a Monte Carlo campaign of a scenario")
+    run.add_argument("scenario", metavar="SCENARIO", help="TOML file or built-in name")
+    run.add_argument("--runs", default="100", metavar="N", help="Monte Carlo runs (100)")
+    run.add_argument("--seed", default="0", metavar="S", help="root seed (0)")
+    run.add_argument("--strategies", default="mdp,random,fixed", metavar="LIST",
+                     help=f"comma-separated, from {', '.join(STRATEGIES)} (mdp,random,fixed)")
+    run.add_argument("--filters", default="ckf", metavar="LIST",
+                     help=f"comma-separated, from {', '.join(FILTERS)} (ckf)")
+    run.add_argument("--workers", default=None, metavar="W",
+                     help="local worker processes (default: the CPU count)")
+    run.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="run on a Dask distributed scheduler, e.g. tcp://host:8786")
+    run.add_argument("--out", default=None, metavar="DIR",
+                     help="campaign directory (default: results/<scenario name>/)")
+    run.add_argument("--resume", action="store_true",
+                     help="continue the campaign in --out, computing only missing runs")
+    run.add_argument("--no-report", action="store_true", help="do not write report.html")
+    run.set_defaults(handler=_cmd_run)
+
+    scen = sub.add_parser("scenarios", help="list the built-in scenarios")
+    scen.set_defaults(handler=_cmd_scenarios)
+
+    val = sub.add_parser("validate", help="check a scenario file")
+    val.add_argument("file", metavar="FILE")
+    val.set_defaults(handler=_cmd_validate)
+
+    rep = sub.add_parser("reproduce", help="run every built-in scenario and write the reports")
+    rep.add_argument("--runs", default="100", metavar="N", help="runs per case (100)")
+    rep.add_argument("--out", default=None, metavar="DIR", help="output directory")
+    rep.add_argument("--workers", default=None, metavar="W", help="local worker processes")
+    rep.add_argument("--seed", default="0", metavar="S", help="root seed (0)")
+    rep.set_defaults(handler=_cmd_reproduce)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (see module notes)."""
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+        handler: Callable[[argparse.Namespace], int] = args.handler
+        return handler(args)
+    except _UsageError as exc:
+        return _fail(str(exc))

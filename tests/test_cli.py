@@ -1,0 +1,323 @@
+"""Tests of the command line and of the built-in scenario registry.
+
+Campaigns here are tiny (20 steps, fixed/random strategies, a few runs). The SIGKILL
+test runs the real command in a child process, kills its whole process group with
+SIGKILL mid-campaign, resumes, and compares with an uninterrupted campaign bit for bit
+(wall-clock planning times excepted).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bearingsonly import cli
+from bearingsonly.config import ScenarioError, load_scenario, parse_scenario
+from bearingsonly.montecarlo import (
+    TIMING_SUMMARY_KEYS,
+    TIMING_VARIABLES,
+    load_results,
+    run_campaign,
+    scenario_toml,
+)
+from bearingsonly.scenarios import (
+    _natural_key,
+    builtin_names,
+    list_scenarios,
+    resolve_scenario,
+    scenario_path,
+)
+
+SHORT = {
+    "name": "short",
+    "description": "short test scenario",
+    "duration_s": 200.0,
+    "dt_s": 10.0,
+    "target": {
+        "motion": "constant_velocity",
+        "position_km": [30.0, 30.0],
+        "velocity_km_s": [-0.01, 0.0],
+    },
+    "observer": {"position_km": [0.0, 0.0]},
+    "threats": [{"position_km": [10.0, 8.0]}],
+}
+
+
+@pytest.fixture
+def toml(tmp_path) -> Path:
+    path = tmp_path / "short.toml"
+    path.write_text(scenario_toml(parse_scenario(SHORT)))
+    return path
+
+
+def _run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = cli.main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def _bad_scenario(tmp_path: Path) -> Path:
+    path = tmp_path / "bad.toml"
+    text = scenario_toml(parse_scenario(SHORT))
+    data = text.replace("[observer]", "[observer]\nspeed_km_s = -1.0")
+    path.write_text(data)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make_args", "message"),
+    [
+        (lambda t, g: ["run", t / "missing.toml"], "missing.toml: file not found"),
+        (lambda t, g: ["run", _bad_scenario(t)],
+         "bad.toml: observer.speed_km_s: must be > 0 (got -1.0)"),
+        (lambda t, g: ["run", "scenario99"], "unknown scenario 'scenario99'"),
+        (lambda t, g: ["run", g, "--runs", "-3"], "--runs: must be >= 1 (got -3)"),
+        (lambda t, g: ["run", g, "--runs", "many"], "--runs: must be an integer (got 'many')"),
+        (lambda t, g: ["run", g, "--strategies", "mdp,zigzag"],
+         "--strategies: unknown strategy 'zigzag'; choose from mdp, greedy, random, fixed"),
+        (lambda t, g: ["run", g, "--filters", "pf"],
+         "--filters: unknown filter 'pf'; choose from ckf, ukf, ekf"),
+        (lambda t, g: ["run", g, "--strategies", "fixed,,random"], "--strategies: give a"),
+        (lambda t, g: ["run", g, "--workers", "0"], "--workers: must be >= 1 (got 0)"),
+        (lambda t, g: ["run", g, "--seed", "-1"], "--seed: must be >= 0 (got -1)"),
+        (lambda t, g: ["run", g, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+         "--workers: not used with --scheduler"),
+        (lambda t, g: ["run", g, "--colour"], "unrecognized arguments: --colour"),
+        (lambda t, g: [], "the following arguments are required: COMMAND"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(
+    capsys, tmp_path, toml, make_args, message
+):
+    out = tmp_path / "out"
+    args = make_args(tmp_path, toml)
+    if args and args[0] == "run":
+        args += ["--out", out]
+    code, stdout, stderr = _run(capsys, *args)
+    assert code == 2
+    assert stdout == ""
+    assert stderr.count("\n") == 1 and stderr.startswith("bearingsonly: error: ")
+    assert message in stderr
+    assert not out.exists()
+
+
+def test_existing_campaign_needs_resume(capsys, tmp_path, toml):
+    out = tmp_path / "c"
+    base = ["run", toml, "--runs", "2", "--strategies", "fixed", "--workers", "1",
+            "--out", out, "--no-report"]
+    assert _run(capsys, *base)[0] == 0
+    stamp = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    code, stdout, stderr = _run(capsys, *base)
+    assert code == 2 and stdout == ""
+    assert "--out:" in stderr and "pass --resume" in stderr and stderr.count("\n") == 1
+    code, _, stderr = _run(capsys, *base, "--seed", "4", "--resume")
+    assert code == 2 and "--resume:" in stderr and "another seed" in stderr
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == stamp
+    code, _, stderr = _run(capsys, *base, "--resume")
+    assert code == 0 and "0 runs computed, 2 resumed" in stderr
+
+
+# --------------------------------------------------------------------------- run
+
+
+def test_run_writes_results_and_prints_one_table(capsys, tmp_path, toml):
+    out = tmp_path / "c"
+    code, stdout, stderr = _run(
+        capsys, "run", toml, "--runs", "3", "--seed", "5", "--strategies", "fixed,random",
+        "--filters", "ckf,ekf", "--workers", "1", "--out", out, "--no-report",
+    )
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    cases = [(c["strategy"], c["filter"]) for c in summary["cases"]]
+    # Strategies outer, filters inner.
+    assert cases == [("fixed", "ckf"), ("fixed", "ekf"), ("random", "ckf"), ("random", "ekf")]
+    assert (summary["runs"], summary["seed"]) == (3, 5)
+    lines = stdout.splitlines()
+    assert lines[0] == "short: 3 runs, seed 5"
+    assert len(lines) == 2 + 4  # title, header, one row per case
+    assert lines[2].split()[:2] == ["fixed", "ckf"]
+    assert f"{summary['cases'][0]['final_rmse_km']:.4g}" in lines[2]
+    assert "3 runs computed, 0 resumed" in stderr
+    assert load_scenario(out / "scenario.toml").model_dump() == parse_scenario(SHORT).model_dump()
+    with load_results(out) as ds:
+        assert ds.sizes["case"] == 4 and ds.sizes["run"] == 3
+
+
+def test_default_out_dir_is_results_scenario_name(capsys, tmp_path, toml, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, _ = _run(capsys, "run", toml, "--runs", "1", "--strategies", "fixed",
+                      "--workers", "1", "--no-report")
+    assert code == 0
+    assert (tmp_path / "results" / "short" / "results.nc").exists()
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("bearingsonly.report") is None, reason="no report module yet"
+)
+def test_run_writes_the_report(capsys, tmp_path, toml):
+    out = tmp_path / "c"
+    code, _, stderr = _run(capsys, "run", toml, "--runs", "2", "--strategies", "fixed",
+                           "--workers", "1", "--out", out)
+    assert code == 0
+    assert (out / "report.html").exists()
+    assert "report:" in stderr
+
+
+def test_run_without_report_module_notes_it(capsys, tmp_path, toml, monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        cli.importlib.util, "find_spec",
+        lambda name, *a: None if name == "bearingsonly.report" else real(name, *a),
+    )
+    out = tmp_path / "c"
+    code, _, stderr = _run(capsys, "run", toml, "--runs", "1", "--strategies", "fixed",
+                           "--workers", "1", "--out", out)
+    assert code == 0
+    assert "note: no report" in stderr
+    assert not (out / "report.html").exists()
+
+
+def _finished(runs: Path) -> list[Path]:
+    if not runs.is_dir():
+        return []
+    return sorted(p for p in runs.iterdir() if p.name.startswith("run_") and p.suffix == ".npz")
+
+
+def test_sigkill_mid_campaign_then_resume_is_bit_identical(capsys, tmp_path, toml):
+    runs = 40
+    out = tmp_path / "killed"
+    argv = ["run", str(toml), "--runs", str(runs), "--strategies", "fixed,random",
+            "--filters", "ckf", "--out", str(out), "--no-report"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bearingsonly", *argv, "--workers", "1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(_finished(out / "runs")) < 3:
+            assert proc.poll() is None, "the campaign ended before it could be killed"
+            assert time.monotonic() < deadline, "no run finished within 60 s"
+            time.sleep(0.002)
+        os.killpg(proc.pid, signal.SIGKILL)  # the CLI and any child: no chance to clean up
+    finally:
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    done = _finished(out / "runs")
+    assert 3 <= len(done) < runs, "the kill did not land mid-campaign"
+    assert not (out / "results.nc").exists()
+    stamp = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in done}
+
+    code, _, stderr = _run(capsys, *argv, "--workers", "2", "--resume")
+    assert code == 0
+    assert f"{runs - len(done)} runs computed, {len(done)} resumed" in stderr
+    assert {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in done} == stamp
+    assert not list(out.rglob("*.tmp"))
+
+    ref = run_campaign(
+        load_scenario(toml), runs=runs, seed=0, cases=[("fixed", "ckf"), ("random", "ckf")],
+        workers=1, out=tmp_path / "ref",
+    )
+    with load_results(out) as a, load_results(ref.out) as b:
+        for name in a.variables:
+            if name not in TIMING_VARIABLES:
+                np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+    got = json.loads((out / "summary.json").read_text())
+    for summary in (got, ref.summary):
+        for case in summary["cases"]:
+            for key in TIMING_SUMMARY_KEYS:
+                case.pop(key)
+    assert got == ref.summary
+
+
+# --------------------------------------------------------------------------- other commands
+
+
+def test_scenarios_lists_builtins(capsys):
+    code, stdout, _ = _run(capsys, "scenarios")
+    assert code == 0
+    lines = stdout.splitlines()
+    assert [line.split()[0] for line in lines] == builtin_names()
+    for line, (name, description) in zip(lines, list_scenarios(), strict=True):
+        assert line.split(None, 1) == [name, description]
+
+
+def test_validate(capsys, tmp_path, toml):
+    assert _run(capsys, "validate", toml) == (0, f"{toml}: ok\n", "")
+    bad = _bad_scenario(tmp_path)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(bad)
+    assert _run(capsys, "validate", bad) == (2, "", f"{err.value}\n")
+    code, _, stderr = _run(capsys, "validate", tmp_path / "none.toml")
+    assert code == 2 and "file not found" in stderr
+
+
+def test_reproduce_passes_its_options(capsys, tmp_path, monkeypatch):
+    reproduce = pytest.importorskip("bearingsonly.reproduce")
+    calls: list[dict] = []
+
+    def fake(**kwargs):
+        calls.append(kwargs)
+        return tmp_path / "report.html"
+
+    monkeypatch.setattr(reproduce, "reproduce", fake)
+    code, stdout, _ = _run(capsys, "reproduce", "--runs", "7", "--workers", "2", "--seed", "3",
+                           "--out", tmp_path / "r")
+    assert code == 0
+    assert calls == [{"runs": 7, "workers": 2, "seed": 3, "out": tmp_path / "r"}]
+    assert stdout == f"{tmp_path / 'report.html'}\n"
+    code, _, stderr = _run(capsys, "reproduce", "--runs", "0")
+    assert code == 2 and "--runs: must be >= 1 (got 0)" in stderr
+    assert len(calls) == 1
+
+
+def test_format_summary_shows_missing_values_as_dash():
+    entry = {
+        "strategy": "fixed", "filter": "ckf", "final_rmse_km": 1.23456, "mean_rmse_km": 2.0,
+        "final_pcrlb_km": 0.5, "fisher_information": 3.0, "threat_cost": 0.0,
+        "min_threat_distance_km": None, "keepout_violations": 0, "nees_mean": 4.0,
+        "plan_time_ms_median": None,
+    }
+    text = cli.format_summary({"scenario": "s", "runs": 1, "seed": 0, "cases": [entry]})
+    row = text.splitlines()[2].split()
+    assert row[:3] == ["fixed", "ckf", "1.235"]
+    assert row[7] == "-" and row[-1] == "-"
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def test_registry_names_and_paths():
+    assert "scenario4" in builtin_names()
+    path = scenario_path("scenario4")
+    assert path.name == "scenario4.toml" and path.is_file()
+    assert resolve_scenario("scenario4").model_dump() == load_scenario(path).model_dump()
+    assert resolve_scenario(str(path)).name == "scenario4"
+    assert dict(list_scenarios())["scenario4"] == load_scenario(path).description
+
+
+def test_registry_errors():
+    with pytest.raises(ScenarioError, match=r"unknown scenario 'nope'.*scenario4"):
+        resolve_scenario("nope")
+    with pytest.raises(ScenarioError, match="unknown scenario"):
+        scenario_path("nope")
+    with pytest.raises(ScenarioError, match="file not found"):
+        resolve_scenario("nope.toml")  # ends in .toml: read as a path
+
+
+def test_natural_order():
+    names = ["scenario10", "scenario4b", "scenario5", "scenario4", "scenario1"]
+    assert sorted(names, key=_natural_key) == [
+        "scenario1", "scenario4", "scenario4b", "scenario5", "scenario10"
+    ]

@@ -1,0 +1,398 @@
+"""Tests of the campaign engine: seeds, executors, the run store, resume, results files.
+
+The scenario is short (20 steps of 10 s) and its threats carry no keep-out radius, so
+the fixed and random strategies need no safety lookahead and a run costs ~30 ms.
+Bit-for-bit comparisons leave out the wall-clock planning times only
+(``TIMING_VARIABLES`` / ``TIMING_SUMMARY_KEYS``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+import xarray as xr
+from scipy.io import netcdf_file
+
+from bearingsonly import montecarlo
+from bearingsonly.config import load_scenario, parse_scenario
+from bearingsonly.metrics import position_rmse
+from bearingsonly.montecarlo import (
+    RUN_VARIABLES,
+    TIMING_SUMMARY_KEYS,
+    TIMING_VARIABLES,
+    CampaignError,
+    load_results,
+    run_campaign,
+    run_one,
+    run_seed,
+    scenario_hash,
+    scenario_toml,
+    summarize,
+)
+from bearingsonly.scenarios import resolve_scenario
+
+CASES = [("fixed", "ckf"), ("random", "ekf")]
+
+SHORT = {
+    "name": "short",
+    "description": 'short "test" scenario — 20 steps',
+    "duration_s": 200.0,
+    "dt_s": 10.0,
+    "target": {
+        "motion": "constant_velocity",
+        "position_km": [30.0, 30.0],
+        "velocity_km_s": [-0.01, 0.0],
+    },
+    "observer": {"position_km": [0.0, 0.0]},
+    "threats": [{"position_km": [10.0, 8.0]}, {"position_km": [15.0, 22.0], "d_lim_km": 12.0}],
+}
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return parse_scenario(SHORT)
+
+
+def _strip(summary: dict) -> dict:
+    out = json.loads(json.dumps(summary))
+    for case in out["cases"]:
+        for key in TIMING_SUMMARY_KEYS:
+            case.pop(key)
+    return out
+
+
+def _assert_same_results(a: Path, b: Path) -> None:
+    """Every array of results.nc equal bit for bit (NaN = NaN), timings excepted."""
+    with load_results(a) as da, load_results(b) as db:
+        assert set(da.variables) == set(db.variables)
+        for name in da.variables:
+            if name in TIMING_VARIABLES:
+                continue
+            np.testing.assert_array_equal(da[name].values, db[name].values, err_msg=name)
+    sa = json.loads((a / "summary.json").read_text())
+    sb = json.loads((b / "summary.json").read_text())
+    assert _strip(sa) == _strip(sb)
+
+
+@pytest.fixture(scope="module")
+def serial(scenario, tmp_path_factory):
+    """The reference: 6 runs in this process."""
+    out = tmp_path_factory.mktemp("serial") / "c"
+    return run_campaign(scenario, runs=6, seed=11, cases=CASES, workers=1, out=out)
+
+
+# --------------------------------------------------------------------------- seeds
+
+
+def test_run_seed_is_the_spawned_child():
+    # SeedSequence(seed).spawn(R)[r] is the child with spawn_key (r,) for any R > r.
+    for runs in (4, 10):
+        child = np.random.SeedSequence(7).spawn(runs)[3]
+        np.testing.assert_array_equal(child.generate_state(4), run_seed(7, 3).generate_state(4))
+
+
+def test_cases_of_a_run_share_truth_and_initial_estimate(scenario):
+    rec = run_one(scenario, CASES, seed=5, run=2)
+    # Same world draws (simulation module notes): identical truth and initial estimate.
+    np.testing.assert_array_equal(rec["truth"][0], rec["truth"][1])
+    np.testing.assert_array_equal(rec["estimate"][0, 0], rec["estimate"][1, 0])
+    # ... and the same standard-normal noise: on step 1 both observers fly their first
+    # leg, so the bearing errors differ only through the observer positions.
+    assert not np.array_equal(rec["observer"][0, -1], rec["observer"][1, -1])
+    # Another run draws another world.
+    other = run_one(scenario, CASES, seed=5, run=3)
+    assert not np.array_equal(rec["truth"][0], other["truth"][0])
+    # Layout: -1 / NaN at step 0, where no leg ends.
+    assert np.all(rec["action"][:, 0] == -1)
+    assert np.all(np.isnan(rec["information"][:, 0]))
+    assert np.all(np.isnan(rec["bearings"][:, 0]))
+    assert np.isfinite(rec["information"][:, 1:]).all()
+
+
+# --------------------------------------------------------------------------- executors
+
+
+def test_two_local_workers_give_identical_results(scenario, serial, tmp_path):
+    pool = run_campaign(scenario, runs=6, seed=11, cases=CASES, workers=2, out=tmp_path / "p")
+    assert pool.computed == 6 and pool.reused == 0
+    _assert_same_results(serial.out, pool.out)
+
+
+def test_dask_local_cluster_gives_identical_results(scenario, serial, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        res = run_campaign(
+            scenario, runs=6, seed=11, cases=CASES, scheduler=cluster.scheduler_address,
+            out=tmp_path / "d",
+        )
+    assert res.computed == 6
+    _assert_same_results(serial.out, res.out)
+
+
+def test_dead_local_worker_costs_only_its_runs(scenario, serial, tmp_path, monkeypatch):
+    pools: list[int] = []
+
+    class CountingPool(montecarlo.ProcessPoolExecutor):
+        def __init__(self, *args, **kwargs):
+            pools.append(1)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(montecarlo, "ProcessPoolExecutor", CountingPool)
+    killed: list[int] = []
+    lock = threading.Lock()
+
+    def kill_a_worker(done: int, total: int) -> None:
+        # After the first finished run, SIGKILL one pool worker (a child of the
+        # forkserver, itself a child of this process) once.
+        with lock:
+            if done < 1 or killed:
+                return
+            for proc in psutil.Process().children(recursive=True):
+                parent = proc.parent()
+                if parent is not None and "forkserver" in " ".join(parent.cmdline()):
+                    os.kill(proc.pid, signal.SIGKILL)
+                    killed.append(proc.pid)
+                    return
+
+    res = run_campaign(
+        scenario, runs=6, seed=11, cases=CASES, workers=2, out=tmp_path / "k",
+        progress=kill_a_worker,
+    )
+    assert killed, "no pool worker was found to kill"
+    assert len(pools) == 2  # the broken pool was replaced once
+    assert res.computed == 6
+    _assert_same_results(serial.out, res.out)
+
+
+# --------------------------------------------------------------------------- store, resume
+
+
+def test_resume_computes_only_missing_runs_and_may_extend(scenario, serial, tmp_path):
+    out = tmp_path / "r"
+    first = run_campaign(scenario, runs=4, seed=11, cases=CASES, workers=1, out=out)
+    assert (first.computed, first.reused) == (4, 0)
+    before = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "runs").iterdir()}
+    # Run files of a campaign do not depend on the number of runs: extending a 4-run
+    # campaign to 6 equals a fresh 6-run one.
+    second = run_campaign(
+        scenario, runs=6, seed=11, cases=CASES, workers=1, out=out, resume=True
+    )
+    assert (second.computed, second.reused) == (2, 4)
+    after = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in (out / "runs").iterdir()}
+    assert {k: after[k] for k in before} == before  # finished runs were not rewritten
+    _assert_same_results(serial.out, out)
+
+
+def test_existing_campaign_needs_resume_and_a_matching_manifest(scenario, serial, tmp_path):
+    out = serial.out
+    stamp = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    with pytest.raises(CampaignError) as err:
+        run_campaign(scenario, runs=6, seed=11, cases=CASES, workers=1, out=out)
+    assert err.value.key == "out" and "--resume" in str(err.value)
+    with pytest.raises(CampaignError, match="another seed") as err:
+        run_campaign(scenario, runs=6, seed=12, cases=CASES, workers=1, out=out, resume=True)
+    assert err.value.key == "resume"
+    with pytest.raises(CampaignError, match="another cases"):
+        run_campaign(scenario, runs=6, seed=11, cases=CASES[:1], out=out, resume=True)
+    changed = scenario.with_overrides({"observer.speed_km_s": 0.2})
+    with pytest.raises(CampaignError, match="another scenario"):
+        run_campaign(changed, runs=6, seed=11, cases=CASES, out=out, resume=True)
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == stamp  # nothing touched
+
+
+def test_bad_arguments_raise_before_writing(scenario, tmp_path):
+    out = tmp_path / "never"
+    bad = [
+        ({"runs": 0}, "runs"),
+        ({"runs": 2, "seed": -1}, "seed"),
+        ({"runs": 2, "workers": 0}, "workers"),
+        ({"runs": 2, "cases": [("zigzag", "ckf")]}, "strategies"),
+        ({"runs": 2, "cases": [("fixed", "pf")]}, "filters"),
+        ({"runs": 2, "cases": [("fixed", "ckf"), ("fixed", "ckf")]}, "cases"),
+        ({"runs": 2, "cases": []}, "cases"),
+        ({"runs": 2, "workers": 2, "scheduler": "tcp://127.0.0.1:1"}, "workers"),
+    ]
+    for kwargs, key in bad:
+        with pytest.raises(CampaignError) as err:
+            run_campaign(scenario, out=out, **kwargs)
+        assert err.value.key == key, kwargs
+        assert "\n" not in str(err.value)
+    assert not out.exists()
+
+
+def test_a_second_concurrent_campaign_is_refused(scenario, tmp_path):
+    out = tmp_path / "busy"
+    out.mkdir()
+    with (out / ".lock").open("a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)  # as a running campaign holds it
+        with pytest.raises(CampaignError, match="another campaign is running"):
+            run_campaign(scenario, runs=1, cases=CASES[:1], workers=1, out=out)
+    assert not (out / "runs").exists()
+
+
+# --------------------------------------------------------------------------- results files
+
+
+def test_results_layout(scenario, serial):
+    with load_results(serial.out) as ds:
+        assert dict(ds.sizes) == {
+            "case": 2, "run": 6, "step": 21, "state": 4, "xy": 2, "decision": 20, "threat": 2
+        }
+        assert list(ds["case"].values) == ["fixed/ckf", "random/ekf"]
+        assert list(ds["strategy"].values) == ["fixed", "random"]
+        assert list(ds["filter"].values) == ["ckf", "ekf"]
+        assert list(ds["state"].values) == ["x", "y", "vx", "vy"]
+        assert list(ds["xy"].values) == ["x", "y"]
+        assert {"strategy", "filter", "time_s"} <= set(ds.coords)
+        np.testing.assert_array_equal(ds["time_s"].values, np.arange(21) * 10.0)
+        for name, var in RUN_VARIABLES.items():
+            assert ds[name].dims == ("case", "run", *var.dims), name
+        for name in ("rmse", "rmse_x", "rmse_y", "pcrlb", "pcrlb_x", "pcrlb_y"):
+            assert ds[name].dims == ("case", "step")
+        np.testing.assert_array_equal(ds["threat_centre"].values, [[10.0, 8.0], [15.0, 22.0]])
+        np.testing.assert_array_equal(ds["threat_d_lim"].values, [20.0, 12.0])
+        np.testing.assert_array_equal(ds["threat_keepout"].values, [0.0, 0.0])
+        assert ds.attrs["scenario"] == "short"
+        assert ds.attrs["seed"] == 11
+        assert ds.attrs["scenario_sha256"] == scenario_hash(scenario)
+        assert "deg" in ds.attrs["reward_unit_system"]
+        assert ds.attrs["planner_terminal"] == "cost_to_go"
+        # The cases fly the same truth in every run (shared draws).
+        np.testing.assert_array_equal(ds["truth"][0].values, ds["truth"][1].values)
+
+
+def test_summary_matches_results_nc(scenario, serial):
+    summary = json.loads(serial.summary_path.read_text())
+    assert summary == serial.summary
+    assert set(summary) == {"scenario", "runs", "seed", "cases"}
+    assert (summary["scenario"], summary["runs"], summary["seed"]) == ("short", 6, 11)
+    with load_results(serial.out) as ds:
+        truth, estimate = ds["truth"].values, ds["estimate"].values
+        # Recomputed independently with numpy's own summation order: equal to a few ulps.
+        rmse = position_rmse(truth, estimate, axis=1)  # (case, step)
+        manual = np.sqrt(np.mean(np.sum((estimate - truth)[..., :2] ** 2, axis=-1), axis=1))
+        np.testing.assert_allclose(rmse, manual, rtol=1e-12)
+        np.testing.assert_allclose(ds["rmse"].values, rmse, rtol=1e-12)
+        # tr [J⁻¹]_pos = [J⁻¹]_xx + [J⁻¹]_yy run by run, so pcrlb² = pcrlb_x² + pcrlb_y²
+        # (pcrlb from simulate, the per-axis values from a second PCRLB computation).
+        np.testing.assert_allclose(
+            ds["pcrlb"].values ** 2, ds["pcrlb_x"].values ** 2 + ds["pcrlb_y"].values ** 2,
+            rtol=1e-12,
+        )
+        fisher = np.nanmean(np.nansum(ds["information"].values, axis=-1), axis=1)
+        threat = np.mean(np.nansum(ds["threat_cost"].values, axis=-1), axis=1)
+        nees = np.mean(ds["nees"].values[:, :, 1:], axis=(1, 2))
+        obs = ds["observer"].values
+        centres = ds["threat_centre"].values
+        for c, entry in enumerate(summary["cases"]):
+            assert (entry["strategy"], entry["filter"]) == CASES[c]
+            assert entry["final_rmse_km"] == pytest.approx(rmse[c, -1], rel=1e-12)
+            assert entry["mean_rmse_km"] == pytest.approx(rmse[c].mean(), rel=1e-12)
+            assert entry["final_rmse_x_km"] == pytest.approx(
+                np.sqrt(np.mean((estimate - truth)[c, :, -1, 0] ** 2)), rel=1e-12
+            )
+            assert entry["final_pcrlb_km"] == pytest.approx(
+                np.sqrt(np.mean(ds["pcrlb_run"].values[c, :, -1] ** 2)), rel=1e-12
+            )
+            assert entry["fisher_information"] == pytest.approx(fisher[c], rel=1e-12)
+            assert entry["threat_cost"] == pytest.approx(threat[c], rel=1e-12)
+            assert entry["nees_mean"] == pytest.approx(nees[c], rel=1e-12)
+            assert entry["keepout_violations"] == 0  # no keep-out radius in this scenario
+            # The legs come at least as close as the step positions do.
+            points = np.min(np.hypot(*(obs[c][..., None, :] - centres).transpose(3, 0, 1, 2)))
+            assert entry["min_threat_distance_km"] <= points + 1e-12
+            assert entry["min_threat_distance_km"] > 0
+            assert entry["plan_time_ms_median"] > 0
+        # The public summarize() is the campaign's own reduction: the same bits.
+        assert summarize(ds, scenario) == summary
+
+
+def test_results_nc_read_by_scipy_directly(serial):
+    # scipy's netCDF-3 reader is independent of xarray's decoding: raw layout check.
+    with netcdf_file(serial.results_path, "r", mmap=False) as f:
+        assert f.version_byte == 2  # 64-bit offsets
+        assert f.variables["truth"].shape == (2, 6, 21, 4)
+        assert f.variables["action"].data.dtype == np.dtype(">i4")
+        assert f.variables["threat_centre"].isrec
+        truth = f.variables["truth"].data.copy()
+    with load_results(serial.out) as ds:
+        np.testing.assert_array_equal(truth, ds["truth"].values)
+
+
+def test_no_threats_gives_an_empty_threat_dimension(tmp_path):
+    bare = parse_scenario({**SHORT, "threats": [], "duration_s": 50.0})
+    res = run_campaign(bare, runs=2, cases=CASES[:1], workers=1, out=tmp_path / "n")
+    with load_results(res.out) as ds:
+        assert ds.sizes["threat"] == 0
+        assert ds["threat_centre"].shape == (0, 2)
+    entry = res.summary["cases"][0]
+    assert entry["min_threat_distance_km"] is None  # inf: no threat at all
+    assert entry["keepout_violations"] == 0
+    assert entry["threat_cost"] == 0.0
+
+
+def test_keepout_scenario_counts_no_violation(tmp_path):
+    # The strategies never enter a keep-out radius (DESIGN §5); the count checks legs.
+    guarded = parse_scenario(
+        {**SHORT, "duration_s": 60.0,
+         "threats": [{"position_km": [3.0, 3.0], "keepout_km": 1.0}]}
+    )
+    res = run_campaign(guarded, runs=2, cases=CASES, workers=1, out=tmp_path / "g")
+    for entry in res.summary["cases"]:
+        assert entry["keepout_violations"] == 0
+        assert entry["min_threat_distance_km"] >= 1.0
+    with load_results(res.out) as ds:
+        np.testing.assert_array_equal(ds["threat_keepout"].values, [1.0])
+
+
+def test_scenario_toml_round_trips(serial, scenario, tmp_path):
+    back = load_scenario(serial.scenario_path)
+    assert back.model_dump() == scenario.model_dump()
+    for name in ("scenario4",):
+        builtin = resolve_scenario(name)
+        path = tmp_path / f"{name}.toml"
+        path.write_text(scenario_toml(builtin))
+        assert load_scenario(path).model_dump() == builtin.model_dump()
+    static = parse_scenario(
+        {"name": "s", "duration_s": 20.0, "dt_s": 10.0,
+         "target": {"motion": "static", "position_km": [5.0, 5.0]},
+         "observer": {"position_km": [0.0, 0.0]}, "description": "tab\there\\ \u00e9 \x7f"}
+    )
+    path = tmp_path / "static.toml"
+    path.write_text(scenario_toml(static))
+    assert load_scenario(path).model_dump() == static.model_dump()
+
+
+def test_mdp_with_a_tiny_planner(scenario, tmp_path):
+    tiny = scenario.with_overrides(
+        {"planner.horizon_s": 10.0, "planner.replan_every_s": 10.0,
+         "planner.grid_points": 4, "planner.samples": 50}
+    )
+    res = run_campaign(tiny, runs=1, cases=[("mdp", "ckf")], workers=1, out=tmp_path / "m")
+    with load_results(res.out) as ds:
+        times = ds["plan_time_s"].values[0, 0]
+    # Re-planning every step: 20 planning calls in 20 steps.
+    assert np.isfinite(times).sum() == 20
+    assert res.summary["cases"][0]["plan_time_ms_median"] == pytest.approx(
+        np.median(times) * 1e3, rel=1e-12
+    )
+    assert res.summary["cases"][0]["final_rmse_km"] > 0
+
+
+def test_dataset_is_an_xarray_dataset(serial):
+    ds = serial.dataset()
+    try:
+        assert isinstance(ds, xr.Dataset)
+    finally:
+        ds.close()
