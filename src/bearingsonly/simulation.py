@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from bearingsonly.bounds import pcrlb, position_bound
 from bearingsonly.config import Scenario
@@ -210,6 +211,20 @@ def simulate(
     -------
     RunResult
     """
+    # A run is a long sequence of tiny matrix operations: threaded BLAS only adds
+    # contention (measured 2-3x slower plans on a loaded 2-core machine). Parallelism
+    # comes from running runs side by side (montecarlo.py).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _simulate(scenario, strategy, filter, seed, problem)
+
+
+def _simulate(
+    scenario: Scenario,
+    strategy: str,
+    filter: str,
+    seed: int | np.random.SeedSequence,
+    problem: PlanningProblem | None,
+) -> RunResult:
     world_rng, planner_rng = _streams(seed)
     world = draw_world(scenario, world_rng)
     problem = planning_problem(scenario) if problem is None else problem

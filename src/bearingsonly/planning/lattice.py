@@ -131,11 +131,18 @@ def build_tree(
         crs = wrap_angle(level.course + course)
         children = level.children
         if near.n_threats and children.size:
-            ends = observer_step(
-                pos[:, None, :], crs[:, None] + np.asarray(actions)[None, :], speed, dt
-            )
-            clear = leg_feasible(pos[:, None, :], ends, near)
-            children = np.where(clear, children, -1)
+            # A leg can only enter a radius whose circle its start is within one leg
+            # of; the exact segment test runs on those nodes only.
+            d2 = ((pos[:, None, :] - near.centres[None, :, :]) ** 2).sum(axis=-1)
+            close = np.flatnonzero(np.any(d2 < (near.keepout + speed * dt) ** 2, axis=1))
+            if close.size:
+                ends = observer_step(
+                    pos[close, None, :], crs[close, None] + np.asarray(actions)[None, :],
+                    speed, dt,
+                )
+                clear = leg_feasible(pos[close, None, :], ends, near)
+                children = children.copy()
+                children[close] = np.where(clear, children[close], -1)
         levels.append(Level(pos, crs, children))
     return levels
 
