@@ -114,10 +114,15 @@ def test_trajectories(ds, scenario):
                                    atol=1e-12)
         r = np.hypot(*(truth[k] - obs[k]))
         assert np.hypot(x1 - truth[k, 0], y1 - truth[k, 1]) < r * np.deg2rad(2.5)
-    # Threat layers: contours of the potential and one disc per keep-out radius > 0.
+    # Threat layers: contours of the potential, one dotted cut-off circle per threat at its
+    # d_lim (default 20 km) and one filled disc per keep-out radius > 0.
     circles = [p for p in ax.patches if isinstance(p, Circle)]
-    assert [c.get_radius() for c in circles] == [1.5]
-    np.testing.assert_array_equal(circles[0].center, [8.0, 12.0])
+    discs = [c for c in circles if c.get_fill()]
+    assert [c.get_radius() for c in discs] == [1.5]
+    np.testing.assert_array_equal(discs[0].center, [8.0, 12.0])
+    cutoffs = [c for c in circles if not c.get_fill()]
+    assert [c.get_radius() for c in cutoffs] == [20.0, 20.0]
+    assert [tuple(c.center) for c in cutoffs] == [(8.0, 12.0), (20.0, 15.0)]
     assert any(c.__class__.__name__ == "QuadContourSet" for c in ax.collections)
 
 

@@ -195,17 +195,22 @@ def _draw_threats(fig: Figure, ax: plt.Axes, scenario: Scenario) -> list[Line2D]
     if field.n_threats == 0:
         return []
     X, Y, V = potential_grid(field, ax.get_xlim(), ax.get_ylim(), n=300)
-    # Contours at V = 1/d_lim, 2/d_lim, 4/d_lim, 8/d_lim: for an isolated threat, circles
-    # at d_lim, d_lim/2, d_lim/4, d_lim/8 (20, 10, 5, 2.5 km by default).
+    # Contours at V = 2/d_lim, 4/d_lim, 8/d_lim: for an isolated threat, circles at d_lim/2,
+    # d_lim/4, d_lim/8 (10, 5, 2.5 km by default). The cut-off d = d_lim itself is a jump
+    # of V from 0 to 1/d_lim, which a sampled contour draws as a staircase: it is drawn
+    # exactly, as a dotted circle per threat.
     base = 1.0 / float(np.max(field.d_lim))
-    levels = base * np.array([1.0, 2.0, 4.0, 8.0])
+    levels = base * np.array([2.0, 4.0, 8.0])
     # Greys: the potential is background, and no strategy, filter or target uses grey.
     colours = [str(matplotlib.colors.to_hex(plt.get_cmap("Greys")(v)))
-               for v in np.linspace(0.4, 0.9, len(levels))]
+               for v in np.linspace(0.45, 0.9, len(levels))]
     cs = ax.contour(X, Y, V, levels=levels, colors=colours, linewidths=0.9, zorder=1)
     ax.clabel(cs, fmt="%.3g", fontsize=6)
     cbar = fig.colorbar(cs, ax=ax, shrink=0.8, pad=0.02)
     cbar.set_label("threat potential V (km⁻¹)")
+    for centre, d_lim in zip(field.centres, field.d_lim, strict=True):
+        ax.add_patch(Circle(centre, d_lim, fill=False, ls=":", lw=0.9, edgecolor=colours[0],
+                            zorder=1))
     for centre, r in zip(field.centres, field.keepout, strict=True):
         ax.plot(*centre, marker="x", color=KEEPOUT_COLOUR, ms=6, zorder=3)
         if r > 0:
@@ -214,6 +219,8 @@ def _draw_threats(fig: Figure, ax: plt.Axes, scenario: Scenario) -> list[Line2D]
                        lw=0.8, zorder=2)
             )
     handles = [Line2D([], [], color=colours[1], lw=0.9, label="threat potential V contours"),
+               Line2D([], [], color=colours[0], lw=0.9, ls=":",
+                      label="cut-off d_lim (V = 0 beyond)"),
                Line2D([], [], marker="x", color=KEEPOUT_COLOUR, ls="none", label="threat")]
     if np.any(field.keepout > 0):
         handles.append(

@@ -366,7 +366,8 @@ def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
             _fig_no(traj_fig),
             f"Trajectories in {name}, {label}, run 0: observer path, true and estimated "
             "target paths, eight measured bearing lines from the observer out to the true "
-            "range, threat potential contours V = 1, 2, 4, 8 × 1/d_lim and keep-out discs.",
+            "range, threat potential contours V = 2, 4, 8 × 1/d_lim (km⁻¹), the cut-off circles "
+            "d = d_lim (dotted) and keep-out discs (grey).",
             lambda: plots.plot_trajectories(ds, sc, case=main),
         ),
         (
