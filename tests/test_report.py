@@ -239,3 +239,22 @@ def test_report_renders_in_chromium(written, tmp_path):
     n, bad, share = _browser_check(browser, written, tmp_path)
     assert n == 6 and bad == 0
     assert share < 0.99, f"page looks blank: {share:.1%} of the pixels are one colour"
+
+
+def test_report_of_one_case_static_target_without_threats(tmp_path):
+    # Scenario 1's kind: static target, no threats, the MDP alone (short, small planner).
+    sc = bo.parse_scenario({
+        "name": "static1", "duration_s": 40.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [30.0, 40.0]},
+        "observer": {"position_km": [0.0, 0.0]},
+        "planner": {"horizon_s": 20.0, "replan_every_s": 20.0, "grid_points": 4,
+                    "samples": 50},
+    })
+    run_campaign(sc, runs=1, seed=0, cases=[("mdp", "ckf")], workers=1, out=tmp_path)
+    page = report.write_report(tmp_path).read_text(encoding="utf-8")
+    names = {p.name for p in tmp_path.glob("fig_*.png")}
+    # One strategy and one filter: no comparison figures.
+    assert names == {"fig_trajectories.png", "fig_xy_error.png", "fig_fisher_information.png"}
+    assert page.count('src="data:image/png;base64,') == 3
+    assert "beats" not in page and "Keep-out violations" not in page
+    assert "S-shape indicator, mdp × ckf:" in page
