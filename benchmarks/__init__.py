@@ -25,6 +25,7 @@ __all__ = [
     "machine_info",
     "markdown_table",
     "median_time",
+    "median_times",
     "write_report",
 ]
 
@@ -63,17 +64,27 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> 
     return "\n".join(lines)
 
 
+def median_times(fn: Callable[[], T], repeats: int, *, warmup: int = 1) -> tuple[float, float, T]:
+    """Median wall time and median CPU time (s, this process, all threads) of
+    ``fn()`` over ``repeats`` calls after ``warmup`` untimed calls, and the
+    result of the last call. CPU time is the less load-sensitive of the two on
+    a shared machine (time spent descheduled is not counted)."""
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        result = fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu), result
+
+
 def median_time(fn: Callable[[], T], repeats: int, *, warmup: int = 1) -> tuple[float, T]:
     """Median wall time (s) of ``fn()`` over ``repeats`` calls after ``warmup``
     untimed calls, and the result of the last call."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), result
+    wall, _, result = median_times(fn, repeats, warmup=warmup)
+    return wall, result
 
 
 def write_report(name: str, body: str, *, load_at_start: str | None = None) -> Path:
@@ -91,6 +102,7 @@ def write_report(name: str, body: str, *, load_at_start: str | None = None) -> P
         f"* load average (1, 5, 15 min): at the start {load_at_start or 'n/a'}, "
         f"at the end {info['load']}",
         f"* python {info['python']}, numpy {info['numpy']}",
+        "",
         "",
     ]
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)

@@ -9,6 +9,7 @@ import importlib
 import pkgutil
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from benchmarks import machine_info, write_report
@@ -31,16 +32,26 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"unknown benchmark(s) {', '.join(unknown)}; choose from {', '.join(names)}")
         return 2
+    failed = []
     for name in wanted:
-        module = importlib.import_module(f"benchmarks.bench_{name}")
         print(f"== {name} ...", flush=True)
         load, start = machine_info()["load"], time.perf_counter()
-        body = module.main()
-        if not isinstance(body, str):
-            raise TypeError(f"benchmarks.bench_{name}.main() must return the markdown body (str)")
+        try:
+            body = importlib.import_module(f"benchmarks.bench_{name}").main()
+            if not isinstance(body, str):
+                raise TypeError(f"benchmarks.bench_{name}.main() must return markdown (str)")
+        except Exception:
+            # Benchmarks are independent: one that fails must not stop the others
+            # from being measured and written. The exit status reports it.
+            traceback.print_exc()
+            failed.append(name)
+            continue
         path = write_report(name, body, load_at_start=load)
         print(body)
         print(f"== {name}: {time.perf_counter() - start:.1f} s -> {path}", flush=True)
+    if failed:
+        print(f"benchmark(s) failed: {', '.join(failed)}")
+        return 1
     return 0
 
 

@@ -38,7 +38,7 @@ from stonesoup.updater.kalman import CubatureKalmanUpdater
 from bearingsonly.filters import make_filter
 from bearingsonly.models import BearingSensor, ConstantVelocity, observer_step
 from bearingsonly.units import wrap_angle
-from benchmarks import markdown_table, median_time
+from benchmarks import markdown_table, median_times
 
 __all__ = ["main"]
 
@@ -47,6 +47,7 @@ STEPS = 50
 REPEATS = 5
 PEER_RUNS = {"filterpy": 100, "stonesoup": 10}
 DT, Q, SIGMA = 10.0, 1e-11, np.deg2rad(0.5)
+GOAL_US = 1.4
 
 
 def make_scene(runs: int, steps: int, *, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -158,31 +159,47 @@ def main() -> str:
     scene = make_scene(RUNS, STEPS, rng=np.random.default_rng(2024))
     reference = run_ours("ckf", scene)
 
-    rows = []  # (label, runs, seconds, final means)
-    for name in ("ckf", "ukf", "ekf"):
-        t, final = median_time(lambda name=name: run_ours(name, scene), REPEATS)
-        rows.append((f"ours {name.upper()} (batched)", RUNS, t, final))
-    n = PEER_RUNS["filterpy"]
-    for regenerate, label in ((False, "as shipped"), (True, "+ PR #189 workaround")):
-        t, final = median_time(
-            lambda r=regenerate: run_filterpy_ckf(scene, n, regenerate=r), REPEATS
-        )
-        rows.append((f"FilterPy CKF ({label}, loop)", n, t, final))
-    n = PEER_RUNS["stonesoup"]
-    t, final = median_time(lambda: run_stonesoup_ckf(scene, n), REPEATS)
-    rows.append(("Stone Soup CKF (Bearing objects, loop)", n, t, final))
+    fp_runs, ss_runs = PEER_RUNS["filterpy"], PEER_RUNS["stonesoup"]
+    cases = [  # (label, runs, callable returning the final means)
+        *(
+            (f"ours {name.upper()} (batched)", RUNS, lambda name=name: run_ours(name, scene))
+            for name in ("ckf", "ukf", "ekf")
+        ),
+        (
+            "FilterPy CKF (as shipped, loop)",
+            fp_runs,
+            lambda: run_filterpy_ckf(scene, fp_runs, regenerate=False),
+        ),
+        (
+            "FilterPy CKF (+ PR #189 workaround, loop)",
+            fp_runs,
+            lambda: run_filterpy_ckf(scene, fp_runs, regenerate=True),
+        ),
+        (
+            "Stone Soup CKF (Bearing objects, loop)",
+            ss_runs,
+            lambda: run_stonesoup_ckf(scene, ss_runs),
+        ),
+    ]
+    # (label, runs, wall s, CPU s, final means)
+    rows = [(label, runs, *median_times(fn, REPEATS)) for label, runs, fn in cases]
 
-    ours_ckf_us = rows[0][2] / (RUNS * STEPS) * 1e6
-    fp_us = rows[3][2] / (PEER_RUNS["filterpy"] * STEPS) * 1e6
+    def per_run_step(seconds: float, runs: int) -> float:
+        return seconds / (runs * STEPS) * 1e6
+
+    ours_ckf_us = per_run_step(rows[0][2], RUNS)
+    ours_ckf_cpu = per_run_step(rows[0][3], RUNS)
+    fp_us = per_run_step(rows[3][2], PEER_RUNS["filterpy"])
     table = []
-    for label, runs, t, final in rows:
-        us = t / (runs * STEPS) * 1e6
+    for label, runs, wall, cpu, final in rows:
+        us = per_run_step(wall, runs)
         diff = np.abs(final[:, :2] - reference[: len(final), :2]).max()
         table.append(
             [
                 label,
                 runs,
                 f"{us:.2f}",
+                f"{per_run_step(cpu, runs):.2f}",
                 f"{us / ours_ckf_us:.1f}x",
                 f"{fp_us / us:.1f}x",
                 f"{diff:.1e}",
@@ -191,12 +208,19 @@ def main() -> str:
     headers = [
         "filter",
         "runs",
-        "µs per run-step",
+        "µs per run-step (wall)",
+        "(CPU)",
         "vs ours CKF",
         "speed-up vs FilterPy CKF",
         "max Δ final position vs ours CKF (km)",
     ]
+    goal = "met" if ours_ckf_us <= GOAL_US else "NOT met"
     notes = [
+        "",
+        f"Goal: our batched CKF ≤ {GOAL_US} µs per run-step (100x FilterPy's CKF at the "
+        f"~140 µs per step measured earlier on this machine): **{ours_ckf_us:.2f} µs wall "
+        f"({ours_ckf_cpu:.2f} µs CPU), {goal}**. Wall times grow with the load average above "
+        "(other work on the 2 cores); CPU time does not count time spent descheduled.",
         "",
         f"{STEPS} predict+update steps per run; median of {REPEATS} repeats after one warm-up.",
         f"filterpy {filterpy.__version__}, stonesoup {stonesoup.__version__}.",
