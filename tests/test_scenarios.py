@@ -1,0 +1,64 @@
+"""The built-in scenarios: they validate, run, respect every keep-out radius, and
+scenario 6's observer gets out of the trap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bearingsonly as bo
+from bearingsonly.scenarios import builtin_names, list_scenarios, resolve_scenario
+from bearingsonly.threats import segment_clearance
+
+PAPER = ["scenario1", "scenario2", "scenario3", "scenario4", "scenario4b", "scenario5",
+         "scenario6"]
+
+
+def test_the_seven_scenarios_of_the_paper_are_built_in():
+    assert builtin_names() == PAPER
+    for name, description in list_scenarios():
+        assert description, f"{name} has no description"
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_parameters(name):
+    # Section 7: σ = 0.5°, ε = 0.001, T = 120 s, d_lim = 20 km, Δt = 10 s, observer at
+    # the origin, target at (100, 100) km; q = 1e-11 km²/s³ by DESIGN §3.
+    s = resolve_scenario(name)
+    assert s.name == name
+    assert (s.sensor.sigma_deg, s.reward.epsilon, s.planner.horizon_s, s.dt_s) == (
+        0.5, 0.001, 120.0, 10.0)
+    assert s.reward.d_lim_km == 20.0
+    assert list(s.observer.position_km) == [0.0, 0.0]
+    assert list(s.target.position_km) == [100.0, 100.0]
+    assert s.is_static == (name in ("scenario1", "scenario2"))
+    if not s.is_static:
+        assert s.target.q_km2_s3 == 1e-11
+    assert (len(s.threats) > 0) == (name not in ("scenario1", "scenario3"))
+
+
+@pytest.mark.parametrize("name", PAPER)
+@pytest.mark.parametrize("strategy", ["mdp", "greedy", "random", "fixed"])
+def test_no_strategy_enters_a_keepout_radius(name, strategy):
+    # Full mission (30 min) with one seed per (scenario, strategy).
+    scenario = resolve_scenario(name)
+    run = bo.simulate(scenario, strategy=strategy, seed=1)
+    assert np.all(np.isfinite(run.estimate))
+    if scenario.threats:
+        clearance = segment_clearance(run.observer[:-1], run.observer[1:],
+                                      scenario.threat_field())
+        assert clearance.min() >= 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_scenario6_observer_leaves_the_trap(seed):
+    # The six threats stand on an 8 km arc around the start, keep-out 2.5 km: being
+    # out of the trap means being beyond the arc's outer edge, 10.5 km from its centre.
+    scenario = resolve_scenario("scenario6")
+    run = bo.simulate(scenario, strategy="mdp", seed=seed)
+    centre = np.zeros(2)
+    distance = np.hypot(*(run.observer - centre).T)
+    assert distance[-1] > 10.5
+    # ... and it got out through the open side, not through the wall (checked above
+    # for every strategy): it first turns away from the target (south-west).
+    assert run.observer[: 30, 0].min() < 0 and run.observer[:30, 1].min() < 0
