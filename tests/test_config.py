@@ -188,7 +188,7 @@ def test_minimal_file_gets_design_defaults(tmp_path):
     assert (p.horizon_s, p.terminal, p.replan_every_s, p.grid_points, p.samples) == (
         120.0, "cost_to_go", 120.0, 32, 2000,
     )
-    assert (p.lattice_km, p.lattice_deg) == (1.0, 1.0)
+    assert (p.lattice_km, p.lattice_deg) == (0.75, 1.0)
     assert s.threats == ()
 
 

@@ -49,7 +49,7 @@ Keys (defaults are the DESIGN values; a minimal file needs only ``name``,
     replan_every_s = 120.0            # planning period; >= dt_s, <= horizon_s, whole steps
     grid_points = 32                  # >= 1: N points of each CLVQ grid
     samples = 2000                    # >= grid_points: M Monte Carlo samples
-    lattice_km = 1.0                  # >= 0: node-merging position cell (0 = no merging)
+    lattice_km = 0.75                 # >= 0: node-merging position cell (0 = no merging)
     lattice_deg = 1.0                 # 0 <= . < 360: node-merging course bin (0 = none)
     substeps = 2                      # >= 1: the planner's quadrature sub-steps of (23)
     quantization = "affine"           # or "clvq": method of the CLVQ grids (quantization.py)
@@ -297,7 +297,7 @@ class PlannerConfig(BaseModel):
     replan_every_s: _Positive = 120.0
     grid_points: _Count = 32
     samples: _Count = 2000
-    lattice_km: _NonNegative = 1.0
+    lattice_km: _NonNegative = 0.75
     lattice_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=360)] = 1.0
     substeps: _Count = 2
     quantization: Literal["affine", "clvq"] = "affine"

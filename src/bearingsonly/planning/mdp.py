@@ -99,7 +99,7 @@ class PlanningProblem:
     terminal: Literal["cost_to_go", "none"] = "cost_to_go"
     grid_points: int = 32
     samples: int = 2000
-    lattice_km: float = 1.0
+    lattice_km: float = 0.75
     lattice_deg: float = 1.0
     quantization: Literal["affine", "clvq"] = "affine"
 
