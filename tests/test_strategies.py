@@ -117,3 +117,21 @@ def test_boxed_in_observer_has_no_feasible_action():
     for name in STRATEGIES:
         decision = make_strategy(name, problem).decide(ctx, rng=np.random.default_rng(0))
         assert decision.action == escape_action(np.zeros(2), 0.0, problem)
+
+
+def test_mdp_beats_fixed_on_a_static_target_over_50_seeds():
+    # A static target 85 km away, 10 min (60 km of flight): flying straight at it
+    # leaves the range unobserved (the bearing barely changes), so a planner that
+    # maneuvers must do better. Same 50 seeds (same noise and initial estimates) for
+    # both. Measured when written: RMSE 0.78 km (mdp) against 7.4 km (fixed).
+    scenario = bo.parse_scenario({
+        "name": "static50", "duration_s": 600.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [60.0, 60.0]},
+        "observer": {"position_km": [0.0, 0.0], "course_deg": 45.0},
+        "planner": {"horizon_s": 60.0, "replan_every_s": 60.0, "grid_points": 16,
+                    "samples": 500},
+    })
+    err = {s: np.array([bo.simulate(scenario, strategy=s, seed=i).position_error[-1]
+                        for i in range(50)]) for s in ("mdp", "fixed")}
+    rmse = {s: np.sqrt(np.mean(e**2)) for s, e in err.items()}
+    assert rmse["mdp"] < 0.5 * rmse["fixed"], rmse
