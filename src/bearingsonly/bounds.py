@@ -45,7 +45,12 @@ def pcrlb(
       ``J_k = (F J_{k-1}^{-1} F^T + Q)^{-1} + H_k^T R^{-1} H_k``.
 
     Both are the same recursion when F is invertible; ``form="auto"`` picks the
-    information form exactly when Q is invertible.
+    information form exactly when Q is invertible (Tichavský's form, as specified).
+    Accuracy note (tests/test_bounds.py, against a 50-digit reference): with the
+    built-in ``q = 1e-11 km²/s³`` the information form loses about 5e-5 relative
+    to cancellation (``Q⁻¹ ~ 1e11`` against ``J ~ 1e-2``), while the
+    covariance-prediction form is exact to 1e-12; pass ``form="covariance"`` when
+    that matters (plots do not: 5e-5 is far below the Monte Carlo noise).
 
     Parameters
     ----------
