@@ -136,8 +136,30 @@ def test_dask_local_cluster_gives_identical_results(scenario, serial, tmp_path):
             scenario, runs=6, seed=11, cases=CASES, scheduler=cluster.scheduler_address,
             out=tmp_path / "d",
         )
-    assert res.computed == 6
-    _assert_same_results(serial.out, res.out)
+        assert res.computed == 6
+        _assert_same_results(serial.out, res.out)
+
+        # A Dask worker killed mid-campaign: the scheduler re-runs its unfinished runs.
+        with distributed.Client(cluster) as client:
+            pid = next(iter(client.run(os.getpid).values()))
+        killed: list[int] = []
+
+        def kill_a_worker(done: int, total: int) -> None:
+            if done >= 1 and not killed:
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+
+        runs = 20
+        res = run_campaign(
+            scenario, runs=runs, seed=11, cases=CASES, scheduler=cluster.scheduler_address,
+            out=tmp_path / "k", progress=kill_a_worker,
+        )
+        assert killed == [pid]
+        with distributed.Client(cluster) as client:
+            assert pid not in client.run(os.getpid).values()  # that worker is gone
+    ref = run_campaign(scenario, runs=runs, seed=11, cases=CASES, workers=1, out=tmp_path / "r")
+    assert res.computed == runs
+    _assert_same_results(ref.out, res.out)
 
 
 def test_dead_local_worker_costs_only_its_runs(scenario, serial, tmp_path, monkeypatch):
