@@ -159,10 +159,15 @@ def _viability(
     states closer than 0.1 km and 0.01 rad merged (a few hundred segment tests
     per decision).
     """
-    field = problem.reward.threats
     A = problem.actions.shape[0]
-    if field.n_threats == 0 or not np.any(field.keepout > 0):
+    # Only keep-out circles within reach of the lookahead legs matter.
+    field = problem.reward.threats.nearby(
+        observer_xy, (lookahead + 1) * problem.speed * problem.dt
+    )
+    hard = field.keepout > 0
+    if not hard.any():
         return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
+    field = ThreatField(field.centres[hard], field.d_lim[hard], field.keepout[hard])
     # Frontier of (first action, position, course) after each depth, kept only where
     # every leg so far was clear.
     first = np.arange(A)
@@ -187,10 +192,13 @@ def _viability(
             break
         # Keep one representative per (first action, lattice cell, course) so the
         # frontier stays small: continuations from nearby states are alike.
-        key = np.stack(
-            [first, np.rint(pos[:, 0] * 10), np.rint(pos[:, 1] * 10), np.rint(crs * 100)], axis=1
-        )
-        _, keep = np.unique(key, axis=0, return_index=True)
+        # One int64 key (positions relative to the observer stay within ±50 km, so
+        # each 0.1 km index fits in 20 bits; courses in 0.01 rad within ±315).
+        ix = np.rint((pos[:, 0] - observer_xy[0]) * 10).astype(np.int64) + (1 << 19)
+        iy = np.rint((pos[:, 1] - observer_xy[1]) * 10).astype(np.int64) + (1 << 19)
+        ic = np.rint(crs * 100).astype(np.int64) + 1024
+        key = ((first.astype(np.int64) * (1 << 11) + ic) << 40) | (ix << 20) | iy
+        _, keep = np.unique(key, return_index=True)
         keep.sort()
         first, pos, crs = first[keep], pos[keep], crs[keep]
     viable = np.zeros(A, dtype=bool)
