@@ -142,10 +142,14 @@ class Plan:
         level = self.levels[t]
         sub = Level(level.position[node : node + 1], level.course[node : node + 1],
                     level.children[node : node + 1])
-        expected = _expected(self.values[t + 1], self.quantization.transitions[t])
+        children = sub.children[0]
         info, threat = _leg_rewards(sub, self.quantization.grids[t], self.problem)
-        q = info[0] - threat[0][:, None] + expected[np.maximum(sub.children[0], 0)]
-        q[sub.children[0] < 0] = -np.inf
+        if (children < 0).all():
+            return np.full(info[0].shape, -np.inf)
+        # Only this node's children: (A, N) @ (N, N), not the whole next level.
+        V = self.values[t + 1][np.maximum(children, 0)]
+        q = info[0] - threat[0][:, None] + V @ self.quantization.transitions[t].T
+        q[children < 0] = -np.inf
         return q
 
     def action_values(
