@@ -103,8 +103,10 @@ def main() -> str:
         "root from the values.",
         f"Goal ≤ 50 ms per plan on one core: measured {goal:.1f} ms "
         f"({'met' if goal <= 50 else f'{goal / 50:.1f}x over'}).",
-        f"Value lost by merging (1 km lattice) at 5 steps, same quantization seed: the merged "
-        f"plan picks action {choice}, worth {loss:.3g} less than the exact optimum "
-        f"(the seven exact root values span {finite.max() - finite.min():.3g}).",
+        f"Value lost by merging ({problem.lattice_km:g} km lattice) at 5 steps, same "
+        f"quantization seed: the merged plan picks action {choice}, worth {loss:.3g} less "
+        f"than the exact optimum; the seven exact root values span "
+        f"{finite.max() - finite.min():.3g} around {np.median(finite):.4g} "
+        f"(a relative loss of {loss / abs(np.median(finite)):.1e}).",
     ]
     return table + "\n\n" + "\n\n".join(notes) + "\n"
