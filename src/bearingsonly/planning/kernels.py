@@ -21,6 +21,45 @@ from numpy.typing import NDArray
 __all__ = ["fused_level", "information_rewards"]
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _leg_information(
+    x0: NDArray[np.float64],
+    y0: NDArray[np.float64],
+    grid_vel: NDArray[np.float64],
+    ox: float,
+    oy: float,
+    dt: float,
+    k: float,
+    substeps: int,
+    floor2: float,
+    dx: NDArray[np.float64],
+    dy: NDArray[np.float64],
+    info: NDArray[np.float64],
+) -> None:
+    """Information term of one leg (observer displacement ``(ox, oy)``) against every cell.
+
+    ``x0, y0 (N,)`` are the cells relative to the leg start; ``dx, dy`` are scratch
+    rows; the result ``k |ρ₀ × Δρ| Σ_j 1 / max(r_j², floor²)²`` goes to ``info (N,)``.
+    Loops run over the N cells innermost, so that they compile to SIMD.
+    """
+    N = x0.shape[0]
+    inv_s = 1.0 / substeps
+    for i in range(N):
+        dx[i] = grid_vel[i, 0] * dt - ox
+        dy[i] = grid_vel[i, 1] * dt - oy
+        info[i] = 0.0
+    for j in range(substeps):
+        f = (j + 0.5) * inv_s
+        for i in range(N):
+            mx = x0[i] + f * dx[i]
+            my = y0[i] + f * dy[i]
+            r2 = mx * mx + my * my
+            r2 = r2 if r2 > floor2 else floor2
+            info[i] += 1.0 / (r2 * r2)
+    for i in range(N):
+        info[i] *= k * abs(x0[i] * dy[i] - y0[i] * dx[i])
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def information_rewards(
     node_xy: NDArray[np.float64],
@@ -59,36 +98,21 @@ def information_rewards(
     P = node_xy.shape[0]
     A = actions.shape[0]
     N = grid_xy.shape[0]
-    inv_s = 1.0 / substeps
+    k = coef / substeps
     x0 = np.empty(N)
     y0 = np.empty(N)
     dx = np.empty(N)
     dy = np.empty(N)
-    acc = np.empty(N)
     for p in range(P):
         for i in range(N):
             x0[i] = grid_xy[i, 0] - node_xy[p, 0]
             y0[i] = grid_xy[i, 1] - node_xy[p, 1]
         for a in range(A):
             c = node_course[p] + actions[a]
-            ox = step_km * np.cos(c)
-            oy = step_km * np.sin(c)
-            # Loops over the N cells innermost, so that they compile to SIMD.
-            for i in range(N):
-                dx[i] = grid_vel[i, 0] * dt - ox
-                dy[i] = grid_vel[i, 1] * dt - oy
-                acc[i] = 0.0
-            for j in range(substeps):
-                f = (j + 0.5) * inv_s
-                for i in range(N):
-                    mx = x0[i] + f * dx[i]
-                    my = y0[i] + f * dy[i]
-                    r2 = mx * mx + my * my
-                    r2 = r2 if r2 > floor2 else floor2
-                    acc[i] += 1.0 / (r2 * r2)
-            k = coef * inv_s
-            for i in range(N):
-                out[p, a, i] = k * abs(x0[i] * dy[i] - y0[i] * dx[i]) * acc[i]
+            _leg_information(
+                x0, y0, grid_vel, step_km * np.cos(c), step_km * np.sin(c), dt, k, substeps,
+                floor2, dx, dy, out[p, a],
+            )
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -131,13 +155,12 @@ def fused_level(
     P = node_xy.shape[0]
     A = actions.shape[0]
     N = grid_xy.shape[0]
-    inv_s = 1.0 / substeps
-    k = coef * inv_s
+    k = coef / substeps
     x0 = np.empty(N)
     y0 = np.empty(N)
     dx = np.empty(N)
     dy = np.empty(N)
-    acc = np.empty(N)
+    info = np.empty(N)
     best = np.empty(N)
     for p in range(P):
         for i in range(N):
@@ -149,24 +172,14 @@ def fused_level(
             if child < 0:
                 continue
             c = node_course[p] + actions[a]
-            ox = step_km * np.cos(c)
-            oy = step_km * np.sin(c)
-            for i in range(N):
-                dx[i] = grid_vel[i, 0] * dt - ox
-                dy[i] = grid_vel[i, 1] * dt - oy
-                acc[i] = 0.0
-            for j in range(substeps):
-                f = (j + 0.5) * inv_s
-                for i in range(N):
-                    mx = x0[i] + f * dx[i]
-                    my = y0[i] + f * dy[i]
-                    r2 = mx * mx + my * my
-                    r2 = r2 if r2 > floor2 else floor2
-                    acc[i] += 1.0 / (r2 * r2)
+            _leg_information(
+                x0, y0, grid_vel, step_km * np.cos(c), step_km * np.sin(c), dt, k, substeps,
+                floor2, dx, dy, info,
+            )
             th = threat[p, a]
             # Branch-free select on a local row, so that the loop compiles to SIMD.
             for i in range(N):
-                q = k * abs(x0[i] * dy[i] - y0[i] * dx[i]) * acc[i] - th + expected[child, i]
+                q = info[i] - th + expected[child, i]
                 best[i] = q if q > best[i] else best[i]
         for i in range(N):
             v_out[p, i] = best[i] if best[i] > -np.inf else dead_end
