@@ -8,20 +8,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bearingsonly.filters.gaussian import (
+    LinearGaussianFilter,
     check_bearings,
-    linear_predict,
     safe_cholesky,
     symmetrize,
 )
-from bearingsonly.models.measurement import BearingSensor
-from bearingsonly.models.target import MotionModel
 from bearingsonly.units import wrap_angle
 
 __all__ = ["ExtendedKalmanFilter"]
 
 
 @dataclass(frozen=True)
-class ExtendedKalmanFilter:
+class ExtendedKalmanFilter(LinearGaussianFilter):
     r"""EKF for a linear target model observed by bearings.
 
     .. math::
@@ -32,15 +30,6 @@ class ExtendedKalmanFilter:
 
     Same interface and batching as :class:`~bearingsonly.filters.CubatureKalmanFilter`.
     """
-
-    motion: MotionModel
-    sensor: BearingSensor
-
-    def predict(
-        self, mean: NDArray[np.float64], cov: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Time update (9)."""
-        return linear_predict(mean, cov, self.motion.F, self.motion.Q)
 
     def update(
         self,

@@ -11,7 +11,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Gaussian", "check_bearings", "linear_predict", "safe_cholesky", "symmetrize"]
+from bearingsonly.models.measurement import BearingSensor
+from bearingsonly.models.target import MotionModel
+
+__all__ = [
+    "Gaussian",
+    "LinearGaussianFilter",
+    "check_bearings",
+    "linear_predict",
+    "safe_cholesky",
+    "symmetrize",
+]
 
 # Relative jitter tried, in turn, when a covariance is PSD to round-off but its
 # Cholesky factorisation fails (tiny negative pivots after many updates).
@@ -114,3 +124,26 @@ def check_bearings(
     d = mean[..., :2] - observer_xy
     if np.any(d[..., 0] ** 2 + d[..., 1] ** 2 < 1e-12):
         raise ValueError("observer is on top of the target estimate (range 0): bearing undefined")
+
+
+@dataclass(frozen=True)
+class LinearGaussianFilter:
+    """What every filter here shares: its configuration and the linear time update (9).
+
+    Subclasses add ``update(mean, cov, z, observer_xy) -> (mean, cov)``.
+
+    Parameters
+    ----------
+    motion : MotionModel
+        Target model (``ConstantVelocity`` or ``StaticTarget``).
+    sensor : BearingSensor
+    """
+
+    motion: MotionModel
+    sensor: BearingSensor
+
+    def predict(
+        self, mean: NDArray[np.float64], cov: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Time update (9): ``(x̂_{k-1|k-1}, P_{k-1|k-1}) -> (x̂_{k|k-1}, P_{k|k-1})``."""
+        return linear_predict(mean, cov, self.motion.F, self.motion.Q)

@@ -12,11 +12,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bearingsonly.filters.gaussian import check_bearings, safe_cholesky, symmetrize
+from bearingsonly.filters.gaussian import (
+    LinearGaussianFilter,
+    check_bearings,
+    safe_cholesky,
+    symmetrize,
+)
 from bearingsonly.models.measurement import BearingSensor
 from bearingsonly.units import wrap_angle
 
-__all__ = ["PointRule", "cubature", "sigma_point_update", "unscented"]
+__all__ = ["PointRule", "SigmaPointFilter", "cubature", "sigma_point_update", "unscented"]
 
 
 @dataclass(frozen=True)
@@ -136,3 +141,26 @@ def sigma_point_update(
     # W P_zz Wᵀ = W P_xzᵀ (18): one outer product instead of two.
     cov_u = cov - gain[..., :, None] * Pxz[..., None, :]
     return mean_u, symmetrize(cov_u)
+
+
+@dataclass(frozen=True)
+class SigmaPointFilter(LinearGaussianFilter):
+    """A filter whose measurement update is :func:`sigma_point_update` with its ``rule``.
+
+    Subclasses define the ``rule`` property (:class:`PointRule`); the CKF and the
+    UKF are exactly that and nothing else (STYLE: one kernel plus data).
+    """
+
+    @property
+    def rule(self) -> PointRule:
+        raise NotImplementedError
+
+    def update(
+        self,
+        mean: NDArray[np.float64],
+        cov: NDArray[np.float64],
+        z: NDArray[np.float64],
+        observer_xy: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Measurement update (10)–(18): bearing ``z`` (rad) seen from ``observer_xy`` (km)."""
+        return sigma_point_update(self.rule, self.sensor, mean, cov, z, observer_xy)

@@ -5,19 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numpy as np
-from numpy.typing import NDArray
-
-from bearingsonly.filters.gaussian import linear_predict
-from bearingsonly.filters.sigma import PointRule, sigma_point_update, unscented
-from bearingsonly.models.measurement import BearingSensor
-from bearingsonly.models.target import MotionModel
+from bearingsonly.filters.sigma import PointRule, SigmaPointFilter, unscented
 
 __all__ = ["UnscentedKalmanFilter"]
 
 
 @dataclass(frozen=True)
-class UnscentedKalmanFilter:
+class UnscentedKalmanFilter(SigmaPointFilter):
     r"""UKF for a linear target model observed by bearings.
 
     Same interface and batching as :class:`~bearingsonly.filters.CubatureKalmanFilter`.
@@ -36,8 +30,6 @@ class UnscentedKalmanFilter:
         *not* coincide with the CKF; ``α = 1, β = 0, κ = 0`` does, exactly.
     """
 
-    motion: MotionModel
-    sensor: BearingSensor
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 1.0
@@ -46,19 +38,3 @@ class UnscentedKalmanFilter:
     def rule(self) -> PointRule:
         """The scaled unscented rule for this state size."""
         return unscented(self.motion.ndim, self.alpha, self.beta, self.kappa)
-
-    def predict(
-        self, mean: NDArray[np.float64], cov: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Time update (9), linear (the unscented transform of a linear map is exact)."""
-        return linear_predict(mean, cov, self.motion.F, self.motion.Q)
-
-    def update(
-        self,
-        mean: NDArray[np.float64],
-        cov: NDArray[np.float64],
-        z: NDArray[np.float64],
-        observer_xy: NDArray[np.float64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Measurement update with the bearing ``z`` (rad) seen from ``observer_xy`` (km)."""
-        return sigma_point_update(self.rule, self.sensor, mean, cov, z, observer_xy)
