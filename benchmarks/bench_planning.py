@@ -15,6 +15,7 @@ import time
 import tracemalloc
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from bearingsonly.planning.mdp import _leg_rewards, plan
 from bearingsonly.scenarios import resolve_scenario
@@ -58,6 +59,13 @@ def _peak_memory(problem, mean, cov, xy, course, remaining_s) -> float:
 
 
 def main() -> str:
+    # "On one core": single-threaded BLAS, as inside simulate() (numba kernels are
+    # single-threaded anyway).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _main()
+
+
+def _main() -> str:
     scenario = resolve_scenario("scenario4")
     problem = planning_problem(scenario)
     mean = scenario.initial_target_state()
