@@ -15,11 +15,11 @@ import signal
 import threading
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import psutil
 import pytest
 import xarray as xr
-from scipy.io import netcdf_file
 
 from bearingsonly import montecarlo
 from bearingsonly.config import load_scenario, parse_scenario
@@ -340,16 +340,22 @@ def test_summary_matches_results_nc(scenario, serial):
         assert summarize(ds, scenario) == summary
 
 
-def test_results_nc_read_by_scipy_directly(serial):
-    # scipy's netCDF-3 reader is independent of xarray's decoding: raw layout check.
-    with netcdf_file(serial.results_path, "r", mmap=False) as f:
-        assert f.version_byte == 2  # 64-bit offsets
-        assert f.variables["truth"].shape == (2, 6, 21, 4)
-        assert f.variables["action"].data.dtype == np.dtype(">i4")
-        assert f.variables["threat_centre"].isrec
-        truth = f.variables["truth"].data.copy()
+def test_results_nc_read_by_netcdf4_directly(serial):
+    # The netCDF4 library without xarray's decoding: raw layout check.
+    with netCDF4.Dataset(serial.results_path) as f:
+        assert f.file_format == "NETCDF4"
+        assert f["truth"].shape == (2, 6, 21, 4)
+        assert f["truth"].dtype == np.dtype("f8")
+        assert f["action"].dtype == np.dtype("i4")
+        assert f["case"].dtype is str
+        assert f.dimensions["threat"].isunlimited()
+        assert f.getncattr("seed").dtype == np.dtype("i4")
+        f.set_auto_mask(False)
+        truth = f["truth"][:]
+        cases = list(f["case"][:])
     with load_results(serial.out) as ds:
         np.testing.assert_array_equal(truth, ds["truth"].values)
+        assert cases == list(ds["case"].values)
 
 
 def test_no_threats_gives_an_empty_threat_dimension(tmp_path):

@@ -47,14 +47,16 @@ system and the planner's terminal reward.
 
 Decisions (not fixed by the issue or DESIGN)
 --------------------------------------------
-* File format. ``results.nc`` is netCDF-3 with 64-bit offsets (CDF-2), written
-  incrementally by this module (a block of runs at a time), so memory does not grow with
-  the number of runs. xarray opens it with its default engine (scipy). The h5netcdf
-  engine would need ``h5py``, which is not installed. Strings are character arrays with
-  ``_Encoding = "utf-8"`` (xarray decodes them to ``str``); ``action`` is ``int32``;
-  ``threat`` is the file's record dimension, so a scenario without threats has a
-  zero-length ``threat`` dimension. One variable may hold at most 4 GiB
-  (about 700,000 run-cases of the largest variable at 181 steps).
+* File format. ``results.nc`` is netCDF-4 (HDF5), written through the ``netCDF4``
+  library: every dimension and variable is created first, then each block of runs is
+  written into its slab (``var[:, r0:r1] = block``), so memory does not grow with the
+  number of runs. xarray opens it with its ``netcdf4`` engine (:func:`load_results`).
+  Storage is contiguous and uncompressed: zlib (level 1, shuffle, one chunk per case
+  and block) made a 10,000-run file 36 % smaller but its write ~7 times slower, and
+  the process's peak memory went from ~190 to ~510 MiB. Labels are netCDF-4 strings;
+  ints are ``int32`` (``action``, ``run``, ``step`` and integer attributes; a seed of
+  2**31 or more is stored as its digits); ``threat`` is unlimited, so a scenario
+  without threats has a zero-length ``threat`` dimension.
 * Starting a campaign in a directory that already holds one (a manifest, run files,
   results) without ``resume`` is an error, never an overwrite. ``resume`` requires the
   manifest to match (same scenario, seed and cases; the number of runs may differ) and
@@ -78,7 +80,6 @@ import math
 import multiprocessing
 import os
 import re
-import struct
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
@@ -89,6 +90,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+import tomli_w
 from numpy.typing import NDArray
 
 from bearingsonly.bounds import pcrlb
@@ -320,54 +322,24 @@ def scenario_hash(scenario: Scenario) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def _toml_string(text: str) -> str:
-    out = ['"']
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    out.append('"')
-    return "".join(out)
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest round-trip form; NaN/inf are rejected by the schema
-    if isinstance(value, str):
-        return _toml_string(value)
+def _without_none(value: Any) -> Any:
+    # None stands for "the default" in a scenario dict and TOML has no null: leave it out.
+    if isinstance(value, Mapping):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
     if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} as TOML")
-
-
-def _toml_table(table: Mapping[str, Any]) -> list[str]:
-    return [f"{k} = {_toml_value(v)}" for k, v in table.items() if v is not None]
+        return [_without_none(v) for v in value]
+    return value
 
 
 def scenario_toml(scenario: Scenario) -> str:
     """The scenario as TOML text that :func:`bearingsonly.config.parse_scenario` reads back.
 
     Only the keys that were given are written (``Scenario.to_dict``), so a static target
-    gets no velocity keys; everything else takes its documented default.
+    gets no velocity keys; everything else takes its documented default. Written by
+    ``tomli_w`` (floats in their shortest round-trip form, one array item a line).
     """
-    data = scenario.to_dict()
-    scalars = {k: v for k, v in data.items() if not isinstance(v, dict | list | tuple)}
-    lines = [f"# scenario {scenario.name}, written by bearingsonly", *_toml_table(scalars)]
-    for key, value in data.items():
-        if isinstance(value, dict):
-            lines += ["", f"[{key}]", *_toml_table(value)]
-    for key, value in data.items():
-        if isinstance(value, list | tuple) and value and isinstance(value[0], dict):
-            for item in value:
-                lines += ["", f"[[{key}]]", *_toml_table(item)]
-    return "\n".join(lines) + "\n"
+    header = f"# scenario {scenario.name}, written by bearingsonly\n"
+    return header + tomli_w.dumps(_without_none(scenario.to_dict()), indent=2)
 
 
 # --------------------------------------------------------------------------- validation
@@ -852,160 +824,24 @@ def summarize(dataset: Any, scenario: Scenario) -> dict[str, Any]:
                        int(dataset.attrs["seed"]), cases)
 
 
-# --------------------------------------------------------------------------- netCDF-3
+# --------------------------------------------------------------------------- netCDF-4
 
 
-_NC_DIMENSION, _NC_VARIABLE, _NC_ATTRIBUTE = 10, 11, 12
-_NC_TYPE = {"i1": 1, "S1": 2, "i2": 3, "i4": 4, "f4": 5, "f8": 6}
+def _nc_attrs(attrs: Mapping[str, Any]) -> dict[str, Any]:
+    """Attributes as stored: Python ints as int32, the type earlier (netCDF-3) files had."""
+    return {k: np.int32(v) if type(v) is int else v for k, v in attrs.items()}
 
 
-def _pad4(b: bytes) -> bytes:
-    return b + b"\0" * (-len(b) % 4)
-
-
-def _nc_name(name: str) -> bytes:
-    raw = name.encode("utf-8")
-    return struct.pack(">i", len(raw)) + _pad4(raw)
-
-
-def _nc_attr(value: Any) -> tuple[int, int, bytes]:
-    """(nc_type, nelems, big-endian bytes) of an attribute value."""
-    if isinstance(value, str):
-        raw = value.encode("utf-8")
-        return _NC_TYPE["S1"], len(raw), raw
-    arr = np.atleast_1d(np.asarray(value))
-    if arr.dtype.kind in "biu" and np.all(np.abs(arr.astype(np.int64)) < 2**31):
-        return _NC_TYPE["i4"], arr.size, arr.astype(">i4").tobytes()
-    return _NC_TYPE["f8"], arr.size, arr.astype(">f8").tobytes()
-
-
-def _nc_attrs(attrs: Mapping[str, Any]) -> bytes:
-    if not attrs:
-        return struct.pack(">ii", 0, 0)
-    out = [struct.pack(">ii", _NC_ATTRIBUTE, len(attrs))]
-    for key, value in attrs.items():
-        typ, n, raw = _nc_attr(value)
-        out.append(_nc_name(key) + struct.pack(">ii", typ, n) + _pad4(raw))
-    return b"".join(out)
-
-
-@dataclass
-class _NcVar:
-    name: str
-    dims: tuple[str, ...]
-    dtype: str
-    attrs: dict[str, Any]
-    data: NDArray[Any] | None = None
-    shape: tuple[int, ...] = ()
-    begin: int = 0
-    vsize: int = 0
-
-
-class _NetCDF3Writer:
-    """Incremental writer of a netCDF-3 64-bit-offset (CDF-2) file.
-
-    Every variable is declared up front; variables given ``data`` are written at once,
-    the others by :meth:`write` in contiguous slabs. ``record_dim`` (optional) is the
-    file's unlimited dimension; its variables must be given with their data.
-    """
-
-    def __init__(
-        self,
-        path: Path,
-        dims: Mapping[str, int],
-        variables: Sequence[_NcVar],
-        attrs: Mapping[str, Any],
-        record_dim: str | None = None,
-    ) -> None:
-        self.vars = {v.name: v for v in variables}
-        names = list(dims)
-        numrecs = dims[record_dim] if record_dim else 0
-        for v in variables:
-            v.shape = tuple(dims[d] for d in v.dims)
-            if record_dim in v.dims[1:]:
-                raise ValueError("the record dimension must be a variable's first")
-            if record_dim is not None and v.dims[:1] == (record_dim,) and v.data is None:
-                raise ValueError(f"record variable {v.name} needs its data up front")
-
-        def header(offsets: bool) -> bytes:
-            out = [b"CDF\x02", struct.pack(">i", numrecs)]
-            out.append(struct.pack(">ii", _NC_DIMENSION, len(names)))
-            for name in names:
-                out.append(_nc_name(name) + struct.pack(">i", 0 if name == record_dim
-                                                        else dims[name]))
-            out.append(_nc_attrs(attrs))
-            out.append(struct.pack(">ii", _NC_VARIABLE, len(variables)))
-            for v in variables:
-                out.append(_nc_name(v.name) + struct.pack(">i", len(v.dims)))
-                out.append(struct.pack(f">{len(v.dims)}i", *(names.index(d) for d in v.dims)))
-                out.append(_nc_attrs(v.attrs))
-                out.append(struct.pack(">iiq", _NC_TYPE[v.dtype], v.vsize,
-                                       v.begin if offsets else 0))
-            return b"".join(out)
-
-        fixed = [v for v in variables if not (record_dim and v.dims[:1] == (record_dim,))]
-        recs = [v for v in variables if record_dim and v.dims[:1] == (record_dim,)]
-        for v in variables:
-            per = v.shape[1:] if v in recs else v.shape
-            nbytes = int(np.prod(per, dtype=np.int64)) * np.dtype(v.dtype).itemsize
-            v.vsize = nbytes + (-nbytes % 4)
-            if v.vsize > 2**32 - 4:
-                raise RunError(f"{path.name}: variable {v.name} exceeds netCDF-3's 4 GiB")
-        offset = len(header(False))
-        for v in fixed:
-            v.begin, offset = offset, offset + v.vsize
-        record_size = sum(v.vsize for v in recs)
-        for v in recs:
-            v.begin, offset = offset, offset + v.vsize
-        end = (offset - record_size) + record_size * numrecs if recs else offset
-
-        self.fh = path.open("wb+")
-        self.fh.truncate(end)
-        self.fh.write(header(True))
-        for v in fixed:
-            if v.data is not None:
-                self._put(v, 0, v.data)
-        rec_start = recs[0].begin if recs else 0
-        for i in range(numrecs):
-            for v in recs:
-                self.fh.seek(rec_start + i * record_size + (v.begin - rec_start))
-                self.fh.write(_pad4(self._bytes(v, v.data[i])))
-
-    @staticmethod
-    def _bytes(v: _NcVar, values: NDArray[Any]) -> bytes:
-        return np.ascontiguousarray(values, dtype=np.dtype(v.dtype).newbyteorder(">")).tobytes()
-
-    def _put(self, v: _NcVar, flat_start: int, values: NDArray[Any]) -> None:
-        self.fh.seek(v.begin + flat_start * np.dtype(v.dtype).itemsize)
-        self.fh.write(self._bytes(v, values))
-
-    def write(self, name: str, values: NDArray[Any], lead: tuple[int, ...] = (), start: int = 0):
-        """``var[(*lead, start:start+len(values))] = values``; the trailing dims are whole."""
-        v = self.vars[name]
-        k = len(lead)
-        values = np.asarray(values)
-        if values.shape[1:] != v.shape[k + 1 :] or start + values.shape[0] > v.shape[k]:
-            raise ValueError(f"{name}: slab {values.shape} does not fit {v.shape} at {lead}")
-        index = (*lead, start) + (0,) * (len(v.shape) - k - 1)
-        self._put(v, int(np.ravel_multi_index(index, v.shape)) if v.shape else 0, values)
-
-    def close(self) -> None:
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
-        self.fh.close()
-
-
-def _char_var(name: str, dim: str, labels: Sequence[str], attrs: Mapping[str, Any]) -> tuple[
-    _NcVar, str, int
-]:
-    raw = [s.encode("utf-8") for s in labels]
-    width = max([1, *(len(b) for b in raw)])
-    data = np.zeros((len(raw), width), dtype="S1")
-    for i, b in enumerate(raw):
-        data[i, : len(b)] = np.frombuffer(b, dtype="S1")
-    strlen = f"{name}_strlen"
-    var = _NcVar(name, (dim, strlen), "S1", {**attrs, "_Encoding": "utf-8"}, data)
-    return var, strlen, width
+def _nc_var(
+    nc: Any, name: str, dims: tuple[str, ...], dtype: Any, attrs: Mapping[str, Any],
+    data: Any = None,
+) -> Any:
+    # fill_value=False: no prefill pass, every element is written exactly once.
+    var = nc.createVariable(name, dtype, dims, fill_value=False)
+    var.setncatts(_nc_attrs(attrs))
+    if data is not None:
+        var[...] = np.asarray(data, dtype=object if dtype is str else dtype)
+    return var
 
 
 def _dataset_attrs(scenario: Scenario, seed: int, runs: int) -> dict[str, Any]:
@@ -1042,70 +878,68 @@ def _assemble(
     store: _RunStore,
 ) -> dict[str, Any]:
     """Stream the run files into ``results.nc`` and return the summary."""
+    import netCDF4  # here: 0.2 s to import, and the worker processes never write
+
     sizes = _sizes(scenario)
     field = scenario.threat_field()
-    C, L = len(cases), field.n_threats
-    labels = [f"{s}/{f}" for s, f in cases]
+    C, K1 = len(cases), sizes["step"]
     coords = "strategy filter time_s"
-    case_var, case_len, case_w = _char_var("case", "case", labels, {"long_name": "case"})
-    strat_var, strat_len, strat_w = _char_var(
-        "strategy", "case", [s for s, _ in cases], {"long_name": "maneuver strategy"}
-    )
-    filt_var, filt_len, filt_w = _char_var(
-        "filter", "case", [f for _, f in cases], {"long_name": "filter"}
-    )
-    state_var, state_len, state_w = _char_var("state", "state", STATE_LABELS, {})
-    xy_var, xy_len, xy_w = _char_var("xy", "xy", XY_LABELS, {})
-    dims = {
-        "case": C, "run": runs, **sizes, "threat": L,
-        case_len: case_w, strat_len: strat_w, filt_len: filt_w, state_len: state_w,
-        xy_len: xy_w,
-    }
-    K1 = sizes["step"]
-    variables = [
-        case_var, strat_var, filt_var, state_var, xy_var,
-        _NcVar("run", ("run",), "i4", {"long_name": "Monte Carlo run"}, np.arange(runs)),
-        _NcVar("step", ("step",), "i4", {"long_name": "measurement step"}, np.arange(K1)),
-        _NcVar("time_s", ("step",), "f8", {"long_name": "time", "units": "s"},
-               np.arange(K1) * scenario.dt_s),
-        *(
-            _NcVar(name, ("case", "run", *v.dims), v.dtype,
-                   {"long_name": v.long_name, "units": v.units, "coordinates": coords})
-            for name, v in RUN_VARIABLES.items()
-        ),
-        *(
-            _NcVar(name, ("case", "step"), "f8",
-                   {"long_name": text, "units": units, "coordinates": coords})
-            for name, (text, units) in _STEP_VARIABLES.items()
-        ),
-        _NcVar("threat_centre", ("threat", "xy"), "f8",
-               {"long_name": "threat position", "units": "km"}, field.centres),
-        _NcVar("threat_keepout", ("threat",), "f8",
-               {"long_name": "hard keep-out radius (0 = none)", "units": "km"}, field.keepout),
-        _NcVar("threat_d_lim", ("threat",), "f8",
-               {"long_name": "cut-off distance d_lim of (20)-(22)", "units": "km"},
-               field.d_lim),
-    ]
     final = out / _RESULTS
     tmp = out / f".{_RESULTS}.{os.getpid()}.tmp"
     acc = _Accumulator(C, scenario.steps, field)
     try:
-        writer = _NetCDF3Writer(tmp, dims, variables, _dataset_attrs(scenario, seed, runs),
-                                record_dim="threat")
-        try:
+        with netCDF4.Dataset(tmp, "w", format="NETCDF4") as nc:
+            nc.setncatts(_nc_attrs(_dataset_attrs(scenario, seed, runs)))
+            for name, size in {"case": C, "run": runs, **sizes}.items():
+                nc.createDimension(name, size)
+            nc.createDimension("threat", None)  # unlimited: it may be empty
+            _nc_var(nc, "case", ("case",), str, {"long_name": "case"},
+                    [f"{s}/{f}" for s, f in cases])
+            _nc_var(nc, "strategy", ("case",), str, {"long_name": "maneuver strategy"},
+                    [s for s, _ in cases])
+            _nc_var(nc, "filter", ("case",), str, {"long_name": "filter"},
+                    [f for _, f in cases])
+            _nc_var(nc, "state", ("state",), str, {}, STATE_LABELS)
+            _nc_var(nc, "xy", ("xy",), str, {}, XY_LABELS)
+            _nc_var(nc, "run", ("run",), "i4", {"long_name": "Monte Carlo run"},
+                    np.arange(runs))
+            _nc_var(nc, "step", ("step",), "i4", {"long_name": "measurement step"},
+                    np.arange(K1))
+            _nc_var(nc, "time_s", ("step",), "f8", {"long_name": "time", "units": "s"},
+                    np.arange(K1) * scenario.dt_s)
+            run_vars = {
+                name: _nc_var(nc, name, ("case", "run", *v.dims), v.dtype,
+                              {"long_name": v.long_name, "units": v.units,
+                               "coordinates": coords})
+                for name, v in RUN_VARIABLES.items()
+            }
+            step_vars = {
+                name: _nc_var(nc, name, ("case", "step"), "f8",
+                              {"long_name": text, "units": units, "coordinates": coords})
+                for name, (text, units) in _STEP_VARIABLES.items()
+            }
+            _nc_var(nc, "threat_centre", ("threat", "xy"), "f8",
+                    {"long_name": "threat position", "units": "km"}, field.centres)
+            _nc_var(nc, "threat_keepout", ("threat",), "f8",
+                    {"long_name": "hard keep-out radius (0 = none)", "units": "km"},
+                    field.keepout)
+            _nc_var(nc, "threat_d_lim", ("threat",), "f8",
+                    {"long_name": "cut-off distance d_lim of (20)-(22)", "units": "km"},
+                    field.d_lim)
             for r0 in range(0, runs, _BLOCK):
                 r1 = min(r0 + _BLOCK, runs)
                 block = [store.load(r) for r in range(r0, r1)]
                 for rec in block:
                     acc.add(rec)
-                for name in RUN_VARIABLES:
-                    stacked = np.stack([rec[name] for rec in block], axis=1)  # (C, B, ...)
-                    for c in range(C):
-                        writer.write(name, stacked[c], lead=(c,), start=r0)
+                for name, var in run_vars.items():
+                    var[:, r0:r1] = np.stack([rec[name] for rec in block], axis=1)
             for name, values in acc.per_step().items():
-                writer.write(name, values)
+                step_vars[name][...] = values
+        fd = os.open(tmp, os.O_RDONLY)  # the library does not fsync; do it before the rename
+        try:
+            os.fsync(fd)
         finally:
-            writer.close()
+            os.close(fd)
         os.replace(tmp, final)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -1159,7 +993,7 @@ def load_results(out: str | Path) -> Any:
     """Open a campaign's ``results.nc`` as an :class:`xarray.Dataset`."""
     import xarray as xr
 
-    return xr.open_dataset(Path(out) / _RESULTS)
+    return xr.open_dataset(Path(out) / _RESULTS, engine="netcdf4")
 
 
 def run_campaign(
