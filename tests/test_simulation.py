@@ -83,3 +83,25 @@ def test_every_filter_runs_and_stays_consistent(filt):
 def test_unknown_filter_is_rejected():
     with pytest.raises(ValueError, match="unknown filter 'pf'"):
         bo.simulate(bo.parse_scenario(MOVING), filter="pf")
+
+
+def test_bearing_range_initialisation():
+    # [filter] init = "bearing_range": the prior lies along the first bearing (its
+    # mean is on the ray from the observer at the measured bearing), with a thin
+    # cross-range spread σ_θ r against σ_r along range (DESIGN §3, second option).
+    scenario = bo.parse_scenario({**MOVING, "filter": {"init": "bearing_range"}})
+    run = bo.simulate(scenario, strategy="fixed", seed=2)
+    rel = run.estimate[0, :2] - run.observer[0]
+    bearing0 = np.arctan2(rel[0], rel[1])
+    truth0 = np.arctan2(*(run.truth[0, :2] - run.observer[0]))
+    assert abs(bearing0 - truth0) < 5 * np.deg2rad(0.5)  # within 5σ of the true bearing
+    P = run.covariance[0, :2, :2]
+    radial = rel / np.hypot(*rel)
+    along = radial @ P @ radial
+    across = np.array([radial[1], -radial[0]]) @ P @ np.array([radial[1], -radial[0]])
+    np.testing.assert_allclose(along, 10.0**2, rtol=1e-9)  # σ_r² = position_std_km²
+    np.testing.assert_allclose(across, (np.deg2rad(0.5) * np.hypot(*rel)) ** 2, rtol=1e-9)
+    assert np.all(np.isfinite(run.estimate)) and run.pcrlb[0] < 10.0 * np.sqrt(2)
+    # The Gaussian initialisation of the same seed draws the same truth.
+    np.testing.assert_array_equal(
+        run.truth, bo.simulate(bo.parse_scenario(MOVING), strategy="fixed", seed=2).truth)

@@ -103,12 +103,15 @@ class WorldDraws:
     ----------
     truth : ndarray, shape (K+1, 4)
     initial_estimate : ndarray, shape (n,)
+    initial_cov : ndarray, shape (n, n)
+        The filter's prior covariance (``P0``, or the bearing-range one).
     measurement_noise : ndarray, shape (K+1,)
-        Standard normal; entry 0 is unused (no measurement at step 0).
+        Standard normal; entry 0 is used only by the bearing-range initialisation.
     """
 
     truth: NDArray[np.float64]
     initial_estimate: NDArray[np.float64]
+    initial_cov: NDArray[np.float64]
     measurement_noise: NDArray[np.float64]
 
 
@@ -139,7 +142,46 @@ def draw_world(scenario: Scenario, rng: np.random.Generator) -> WorldDraws:
         for k in range(K):
             truth[k + 1] = motion.F @ truth[k] + w[k]
     noise = rng.standard_normal(K + 1)
-    return WorldDraws(truth=truth, initial_estimate=initial, measurement_noise=noise)
+    cov = P0
+    if scenario.filter.init == "bearing_range":
+        initial, cov = _bearing_range_prior(scenario, x0, initial, P0, noise[0], rng)
+    return WorldDraws(truth=truth, initial_estimate=initial, initial_cov=cov,
+                      measurement_noise=noise)
+
+
+def _bearing_range_prior(
+    scenario: Scenario,
+    x0: NDArray[np.float64],
+    gaussian: NDArray[np.float64],
+    P0: NDArray[np.float64],
+    e0: float,
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Initialise from a bearing at step 0 and a range prior (DESIGN §3, second option).
+
+    The usual practice in bearings-only tracking: the position prior lies along
+    the measured bearing ``z0 = θ(x0) + σ e0`` at a range drawn from
+    ``N(r0, σ_r²)`` (``r0`` the nominal range, ``σ_r = filter.position_std_km``),
+    with the polar covariance mapped to Cartesian by the Jacobian of
+    ``(θ, r) -> s + r (sin θ, cos θ)``. Velocities keep the Gaussian prior.
+    The range draw comes after every other draw of the run, so the other
+    streams are those of the Gaussian initialisation.
+    """
+    sensor = scenario.sensor_model()
+    s = scenario.observer_position()
+    z0 = float(sensor.h(x0, s)) + sensor.sigma * e0
+    sigma_r = scenario.filter.position_std_km
+    r = float(np.hypot(*(x0[:2] - s))) + sigma_r * rng.standard_normal()
+    r = max(r, sigma_r * 1e-3)
+    sz, cz = np.sin(z0), np.cos(z0)
+    mean = gaussian.copy()
+    mean[:2] = s + r * np.array([sz, cz])
+    J = np.array([[r * cz, sz], [-r * sz, cz]])
+    cov = P0.copy()
+    cov[:2, :2] = J @ np.diag([sensor.sigma**2, sigma_r**2]) @ J.T
+    cov[:2, 2:] = 0.0
+    cov[2:, :2] = 0.0
+    return mean, cov
 
 
 def reward_model(scenario: Scenario) -> RewardModel:
@@ -246,7 +288,7 @@ def _simulate(
 
     observer[0] = scenario.observer_position()
     course[0] = scenario.observer_course()
-    mean, cov = world.initial_estimate, scenario.prior_cov()
+    mean, cov = world.initial_estimate, world.initial_cov
     for k in range(K + 1):
         if k > 0:
             mean, cov = filt.predict(mean, cov)
@@ -270,7 +312,8 @@ def _simulate(
     legs = stage_reward(
         reward_model(scenario), observer[:-1], course[1:], speed, dt, truth[:-1, :2], truth[:-1, 2:]
     )
-    bound = pcrlb(truth[:, :n], observer, scenario.motion(), sensor, scenario.prior_cov())
+    # The bound's prior is the filter's (P0, or the bearing-range prior).
+    bound = pcrlb(truth[:, :n], observer, scenario.motion(), sensor, world.initial_cov)
     return RunResult(
         scenario=scenario.name,
         strategy=strategy,
