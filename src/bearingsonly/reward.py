@@ -381,8 +381,7 @@ def stage_reward(
         ox,
         oy,
     )
-    threat = _threat_kernel(model, o, np.stack([ox, oy], axis=-1), dt)
-    return StageReward(information=info, threat=threat)
+    return StageReward(information=info, threat=leg_threat_cost(model, o, a, speed, dt))
 
 
 def information_rate_perpendicular(

@@ -115,7 +115,13 @@ class ThreatField:
         keep-out radius can touch a path that stays within ``reach`` of ``point``.
         """
         d = np.hypot(*(self.centres - np.asarray(point, dtype=float)).T)
-        keep = d <= reach + np.maximum(self.d_lim, self.keepout)
+        return self._subset(d <= reach + np.maximum(self.d_lim, self.keepout))
+
+    def keepouts(self) -> ThreatField:
+        """The threats with a keep-out radius (``R_i > 0``): the ones feasibility tests need."""
+        return self._subset(self.keepout > 0)
+
+    def _subset(self, keep: NDArray[np.bool_]) -> ThreatField:
         return ThreatField(self.centres[keep], self.d_lim[keep], self.keepout[keep])
 
     def __eq__(self, other: object) -> bool:

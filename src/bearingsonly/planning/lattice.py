@@ -122,9 +122,7 @@ def build_tree(
     c, s = np.cos(course), np.sin(course)
     rotation = np.array([[c, -s], [s, c]])
     # Only keep-out radii within reach of the horizon can make a leg infeasible.
-    near = threats.nearby(root, horizon * speed * dt)
-    hard = near.keepout > 0
-    near = ThreatField(near.centres[hard], near.d_lim[hard], near.keepout[hard])
+    near = threats.nearby(root, horizon * speed * dt).keepouts()
     levels = []
     for level in free:
         pos = level.position @ rotation.T + root

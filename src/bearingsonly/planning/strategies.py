@@ -163,11 +163,9 @@ def _viability(
     # Only keep-out circles within reach of the lookahead legs matter.
     field = problem.reward.threats.nearby(
         observer_xy, (lookahead + 1) * problem.speed * problem.dt
-    )
-    hard = field.keepout > 0
-    if not hard.any():
+    ).keepouts()
+    if field.n_threats == 0:
         return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
-    field = ThreatField(field.centres[hard], field.d_lim[hard], field.keepout[hard])
     # Frontier of (first action, position, course) after each depth, kept only where
     # every leg so far was clear.
     first = np.arange(A)
