@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from bearingsonly.models import ConstantVelocity
 from bearingsonly.planning.geodesic import detour_map
-from bearingsonly.planning.kernels import closing_terminal
+from bearingsonly.planning.kernels import closing_terminal, cost_to_go_terminal, information_rewards
 from bearingsonly.planning.lattice import build_tree
 from bearingsonly.planning.mdp import (
     DEAD_END,
@@ -20,7 +21,7 @@ from bearingsonly.planning.mdp import (
     terminal_values,
 )
 from bearingsonly.quantization import quantize_process
-from bearingsonly.reward import RewardModel, closing_terminal_reward
+from bearingsonly.reward import RewardModel, closing_terminal_reward, stage_reward, terminal_reward
 from bearingsonly.threats import ThreatField
 
 THREATS = ThreatField(
@@ -37,18 +38,21 @@ MEAN = np.array([20.0, 25.0, -0.01, 0.0])
 COV = np.diag([16.0, 16.0, 1e-5, 1e-5])
 
 
-def test_solve_equals_numpy_stage_rewards_and_backward_induction():
+@pytest.mark.parametrize("substeps", [2, 3])  # the unrolled default rule, the general one
+def test_solve_equals_numpy_stage_rewards_and_backward_induction(substeps):
+    problem = dataclasses.replace(
+        PROBLEM, reward=dataclasses.replace(PROBLEM.reward, substeps=substeps))
     quant = quantize_process(MEAN, COV, PROBLEM.motion, PROBLEM.horizon, 16, 500,
                              rng=np.random.default_rng(0))
     levels = build_tree(np.zeros(2), 0.7, PROBLEM.actions, 0.1, 10.0, PROBLEM.horizon, THREATS,
                         lattice_km=0.5)
     assert any((lv.children < 0).any() for lv in levels[:-1])  # keep-out prunes some legs
-    term = terminal_values(levels[-1], quant.grids[-1], PROBLEM, 900.0)
+    term = terminal_values(levels[-1], quant.grids[-1], problem, 900.0)
     ref = backward_induction(
-        levels, stage_rewards(levels, quant.grids, PROBLEM.actions, PROBLEM.reward, 0.1, 10.0),
+        levels, stage_rewards(levels, quant.grids, problem.actions, problem.reward, 0.1, 10.0),
         quant.transitions, term,
     )
-    got, _ = solve(levels, quant.grids, quant.transitions, term, PROBLEM)
+    got, _ = solve(levels, quant.grids, quant.transitions, term, problem)
     np.testing.assert_array_equal(got[-1], term)
     for t, (q, v) in enumerate(zip(ref, got[:-1], strict=True)):
         # V_t = max over feasible actions of Q_t; dead ends get DEAD_END in both.
@@ -102,3 +106,34 @@ def test_closing_terminal_kernel_equals_numpy_reference():
         d = np.hypot(*(cells[None] - nodes[:, None]).transpose(2, 0, 1)) + excess[:, None]
         ref = closing_terminal_reward(PROBLEM.reward, d, 0.1, remaining, 1.0, 45.0)
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 5])
+def test_information_rewards_kernel_equals_numpy_stage_reward(substeps):
+    # Legs from 30 nodes in every direction against 16 cells, two of them within the
+    # 1 km range floor of a leg (the floor's branch).
+    rng = np.random.default_rng(5)
+    reward = dataclasses.replace(PROBLEM.reward, substeps=substeps, range_floor_km=1.0)
+    nodes, course = rng.uniform(-5, 5, (30, 2)), rng.uniform(-np.pi, np.pi, 30)
+    cells = np.vstack([rng.uniform(-20, 20, (14, 2)), nodes[:2] + 0.3])
+    vel = rng.normal(0.0, 0.01, (16, 2))
+    got = np.empty((30, 7, 16))
+    information_rewards(nodes, course, PROBLEM.actions, cells, vel, 1.0, 10.0,
+                        reward.information_coefficient, substeps, 1.0, got)
+    heading = course[:, None] + PROBLEM.actions[None, :]
+    ref = stage_reward(
+        reward, nodes[:, None, None, :], heading[:, :, None], 0.1, 10.0, cells[None, None],
+        vel[None, None],
+    ).information
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0.0)
+
+
+def test_cost_to_go_kernel_equals_numpy_reference():
+    rng = np.random.default_rng(6)
+    nodes = rng.uniform(-5, 5, (40, 2))
+    cells = np.vstack([rng.uniform(-30, 30, (15, 2)), nodes[:1]])  # one cell on a node
+    got = np.empty((40, 16))
+    scale = PROBLEM.reward.information_coefficient * 0.1 * 600.0
+    cost_to_go_terminal(nodes, cells, scale, 1e-6, got)
+    ref = terminal_reward(PROBLEM.reward, nodes[:, None], cells[None], 0.1, 600.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0.0)

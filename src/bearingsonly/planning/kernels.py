@@ -18,46 +18,58 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["closing_terminal", "fused_level", "information_rewards"]
+__all__ = ["closing_terminal", "cost_to_go_terminal", "fused_level", "information_rewards"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _leg_information(
     x0: NDArray[np.float64],
     y0: NDArray[np.float64],
-    grid_vel: NDArray[np.float64],
+    vx: NDArray[np.float64],
+    vy: NDArray[np.float64],
     ox: float,
     oy: float,
-    dt: float,
     k: float,
     substeps: int,
     floor2: float,
-    dx: NDArray[np.float64],
-    dy: NDArray[np.float64],
     info: NDArray[np.float64],
 ) -> None:
     """Information term of one leg (observer displacement ``(ox, oy)``) against every cell.
 
-    ``x0, y0 (N,)`` are the cells relative to the leg start; ``dx, dy`` are scratch
-    rows; the result ``k |ρ₀ × Δρ| Σ_j 1 / max(r_j², floor²)²`` goes to ``info (N,)``.
-    Loops run over the N cells innermost, so that they compile to SIMD.
+    ``x0, y0 (N,)`` are the cells relative to the leg start, ``vx, vy (N,)`` their
+    displacements over the leg; the result ``k |ρ₀ × Δρ| Σ_j 1 / max(r_j², floor²)²``
+    goes to ``info (N,)``. One loop over the N cells, innermost, so that it compiles
+    to SIMD.
     """
     N = x0.shape[0]
+    if substeps == 2:
+        # The default rule, unrolled: its two terms share one division,
+        # 1/a + 1/b = (a + b)/(ab) (about a sixth of the whole plan at H = 12).
+        for i in range(N):
+            dx = vx[i] - ox
+            dy = vy[i] - oy
+            ax = x0[i] + 0.25 * dx
+            ay = y0[i] + 0.25 * dy
+            bx = x0[i] + 0.75 * dx
+            by = y0[i] + 0.75 * dy
+            ra = max(ax * ax + ay * ay, floor2)
+            rb = max(bx * bx + by * by, floor2)
+            ra *= ra
+            rb *= rb
+            info[i] = k * abs(x0[i] * dy - y0[i] * dx) * (ra + rb) / (ra * rb)
+        return
     inv_s = 1.0 / substeps
     for i in range(N):
-        dx[i] = grid_vel[i, 0] * dt - ox
-        dy[i] = grid_vel[i, 1] * dt - oy
-        info[i] = 0.0
-    for j in range(substeps):
-        f = (j + 0.5) * inv_s
-        for i in range(N):
-            mx = x0[i] + f * dx[i]
-            my = y0[i] + f * dy[i]
-            r2 = mx * mx + my * my
-            r2 = r2 if r2 > floor2 else floor2
-            info[i] += 1.0 / (r2 * r2)
-    for i in range(N):
-        info[i] *= k * abs(x0[i] * dy[i] - y0[i] * dx[i])
+        dx = vx[i] - ox
+        dy = vy[i] - oy
+        s = 0.0
+        for j in range(substeps):
+            f = (j + 0.5) * inv_s
+            mx = x0[i] + f * dx
+            my = y0[i] + f * dy
+            r2 = max(mx * mx + my * my, floor2)
+            s += 1.0 / (r2 * r2)
+        info[i] = k * abs(x0[i] * dy - y0[i] * dx) * s
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -101,17 +113,22 @@ def information_rewards(
     k = coef / substeps
     x0 = np.empty(N)
     y0 = np.empty(N)
-    dx = np.empty(N)
-    dy = np.empty(N)
+    vx = grid_vel[:, 0] * dt
+    vy = grid_vel[:, 1] * dt
+    # cos(c + a) and sin(c + a) by the addition formulas: two trigonometric calls per
+    # node instead of two per leg.
+    ca = np.cos(actions) * step_km
+    sa = np.sin(actions) * step_km
     for p in range(P):
+        cc = np.cos(node_course[p])
+        sc = np.sin(node_course[p])
         for i in range(N):
             x0[i] = grid_xy[i, 0] - node_xy[p, 0]
             y0[i] = grid_xy[i, 1] - node_xy[p, 1]
         for a in range(A):
-            c = node_course[p] + actions[a]
             _leg_information(
-                x0, y0, grid_vel, step_km * np.cos(c), step_km * np.sin(c), dt, k, substeps,
-                floor2, dx, dy, out[p, a],
+                x0, y0, vx, vy, cc * ca[a] - sc * sa[a], sc * ca[a] + cc * sa[a], k,
+                substeps, floor2, out[p, a],
             )
 
 
@@ -158,11 +175,15 @@ def fused_level(
     k = coef / substeps
     x0 = np.empty(N)
     y0 = np.empty(N)
-    dx = np.empty(N)
-    dy = np.empty(N)
+    vx = grid_vel[:, 0] * dt
+    vy = grid_vel[:, 1] * dt
+    ca = np.cos(actions) * step_km
+    sa = np.sin(actions) * step_km
     info = np.empty(N)
     best = np.empty(N)
     for p in range(P):
+        cc = np.cos(node_course[p])
+        sc = np.sin(node_course[p])
         for i in range(N):
             x0[i] = grid_xy[i, 0] - node_xy[p, 0]
             y0[i] = grid_xy[i, 1] - node_xy[p, 1]
@@ -171,10 +192,9 @@ def fused_level(
             child = children[p, a]
             if child < 0:
                 continue
-            c = node_course[p] + actions[a]
             _leg_information(
-                x0, y0, grid_vel, step_km * np.cos(c), step_km * np.sin(c), dt, k, substeps,
-                floor2, dx, dy, info,
+                x0, y0, vx, vy, cc * ca[a] - sc * sa[a], sc * ca[a] + cc * sa[a], k,
+                substeps, floor2, info,
             )
             th = threat[p, a]
             # Branch-free select on a local row, so that the loop compiles to SIMD.
@@ -224,3 +244,27 @@ def closing_terminal(
                 out[p, i] = coef * (
                     half_tan * (inv_f2 - 1.0 / (d * d)) + orbit_rate * t_orbit
                 )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def cost_to_go_terminal(
+    node_xy: NDArray[np.float64],
+    grid_xy: NDArray[np.float64],
+    scale: float,
+    floor2: float,
+    out: NDArray[np.float64],
+) -> None:
+    """The ``"cost_to_go"`` terminal value of every (node, cell), written to ``out (P, N)``.
+
+    The arithmetic of :func:`bearingsonly.rewards.information.terminal_reward`:
+    ``scale / r³`` with ``r² = max(|cell - node|², floor2)`` and ``scale`` the
+    information coefficient × speed × time left; ``node_xy (P, 2)``, ``grid_xy (N, 2)``.
+    """
+    P = node_xy.shape[0]
+    N = grid_xy.shape[0]
+    for p in range(P):
+        for i in range(N):
+            dx = grid_xy[i, 0] - node_xy[p, 0]
+            dy = grid_xy[i, 1] - node_xy[p, 1]
+            r2 = max(dx * dx + dy * dy, floor2)
+            out[p, i] = scale / (r2 * np.sqrt(r2))

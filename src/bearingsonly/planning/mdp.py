@@ -42,7 +42,12 @@ from numpy.typing import NDArray
 
 from bearingsonly.models.target import MotionModel
 from bearingsonly.planning.geodesic import DetourMap, detour_map
-from bearingsonly.planning.kernels import closing_terminal, fused_level, information_rewards
+from bearingsonly.planning.kernels import (
+    closing_terminal,
+    cost_to_go_terminal,
+    fused_level,
+    information_rewards,
+)
 from bearingsonly.planning.lattice import Level, build_tree
 from bearingsonly.planning.mission import (
     Mission,
@@ -52,7 +57,7 @@ from bearingsonly.planning.mission import (
 )
 from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
-from bearingsonly.rewards.information import RewardModel, leg_threat_cost
+from bearingsonly.rewards.information import RANGE_FLOOR_KM, RewardModel, leg_threat_cost
 from bearingsonly.threats import ThreatField
 
 __all__ = [
@@ -465,6 +470,16 @@ def terminal_values(
         return np.zeros((level.size, grid.shape[0]))
     xy, _ = _target_legs(grid)
     if problem.terminal == "cost_to_go":
+        if _fused(problem.reward):
+            out = np.empty((level.size, grid.shape[0]))
+            # Compiled twin of reward.terminal_reward (about 3 ms of numpy temporaries
+            # over the 9k leaves of the paper's tree).
+            cost_to_go_terminal(
+                np.ascontiguousarray(level.position), np.ascontiguousarray(xy),
+                problem.reward.information_coefficient * problem.speed * float(remaining_s),
+                RANGE_FLOOR_KM**2, out,
+            )
+            return out
         return problem.reward.cost_to_go(
             level.position[:, None, :], xy[None, :, :], problem.speed, remaining_s
         )
