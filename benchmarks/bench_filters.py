@@ -47,7 +47,7 @@ from stonesoup.updater.kalman import CubatureKalmanUpdater
 from stonesoup.updater.particle import ParticleUpdater
 
 from bearingsonly.filters import make_filter
-from bearingsonly.filters.pf import _normals
+from bearingsonly.filters.pf import _normals, _words
 from bearingsonly.models import BearingSensor, ConstantVelocity, observer_step
 from bearingsonly.units import wrap_angle
 from benchmarks import interleaved_ratios, markdown_table, median_times
@@ -225,12 +225,17 @@ def run_stonesoup_ckf(scene: dict[str, np.ndarray], runs: int) -> np.ndarray:
 
 
 def normal_costs(size: int = 2_000_000) -> dict[str, float]:
-    """CPU ns per draw, this process: a uniform (``rng.random``), numpy's
-    ``standard_normal`` and the PF's compiled ziggurat (:mod:`bearingsonly.filters.pf`)."""
+    """CPU ns per draw, this process: a uniform (``rng.random``), a 64-bit word through
+    the bit generator (``random_raw``) and as the PF's loops step PCG64 themselves,
+    numpy's ``standard_normal`` and the PF's compiled ziggurat
+    (:mod:`bearingsonly.filters.pf`)."""
     rng = np.random.default_rng(0)
     _normals(rng, 10)  # compiled
+    _words(rng, 10)
     out = {}
     for name, fn in (("uniform", lambda: rng.random(size)),
+                     ("word", lambda: rng.bit_generator.random_raw(size)),
+                     ("PF word", lambda: _words(rng, size)),
                      ("numpy standard_normal", lambda: rng.standard_normal(size)),
                      ("PF ziggurat", lambda: _normals(rng, size))):
         _, cpu, _ = median_times(fn, REPEATS)
@@ -351,19 +356,23 @@ def main() -> str:
         f"{verdict(pf_vs_ss >= GOAL_PF_VS_STONESOUP)}**.",
         "",
         "Why the PF is where it is (CPU ns per draw, measured in this run): a uniform "
-        f"from the Generator {draws['uniform']:.1f}, numpy's standard_normal "
-        f"{draws['numpy standard_normal']:.1f}, the PF's compiled ziggurat (one uniform "
-        f"per normal on its fast path) {draws['PF ziggurat']:.1f}. Q is full rank, so a "
+        f"from the Generator {draws['uniform']:.1f}, a 64-bit word through its bit "
+        f"generator {draws['word']:.1f} and as the PF's loops step PCG64 themselves "
+        f"{draws['PF word']:.1f}, numpy's standard_normal "
+        f"{draws['numpy standard_normal']:.1f}, the PF's compiled ziggurat (two normals "
+        f"per word on its fast path) {draws['PF ziggurat']:.1f}. Q is full rank, so a "
         f"particle-step takes 4 normals: {floor_us:.0f} µs per run-step of "
         f"{PF_PARTICLES} particles for the normals alone, "
-        f"{4 * draws['uniform'] * PF_PARTICLES / 1e3:.0f} µs for their bare uniforms, "
+        f"{2 * draws['PF word'] * PF_PARTICLES / 1e3:.0f} µs for their bare words, "
         f"against the goal's {GOAL_PF_US:g} µs for everything "
         f"({GOAL_PF_US * 1e3 / PF_PARTICLES:.0f} ns per particle-step). The rest "
-        "(propagation, arctan2 and weights, resampling, moments) is compiled too. "
-        "What would close the gap: a faster bit generator (the Generator is the "
-        "caller's), several cores per batch of runs (2, shared, here), or fewer normals "
-        "per particle (a Rao-Blackwellised PF sampling only the positions, with a "
-        "Kalman filter per particle for the velocities: another filter).",
+        "(propagation, arctan2 and weights, resampling, moments) is compiled too, the "
+        "weights vectorised. The PF runs on one core: its normals come from one stream "
+        "in a fixed order, and a second thread for the weights measured slower with "
+        "this machine's second core busy (pf module notes). What would close the gap: "
+        "a faster bit generator (the Generator is the caller's), or fewer normals per "
+        "particle (a Rao-Blackwellised PF sampling only the positions, with a Kalman "
+        "filter per particle for the velocities: another filter).",
         "",
         f"Goal: our batched CKF ≤ {GOAL_US} µs per run-step (100x FilterPy's CKF at the "
         f"~140 µs per step measured earlier on this machine): **{ours_ckf_us:.2f} µs wall "

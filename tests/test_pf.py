@@ -267,10 +267,10 @@ def test_same_bits_on_one_and_two_workers(tmp_path):
 
 
 def test_ziggurat_normals():
-    # The process noise's normals: a 256-layer ziggurat on the Generator's uniforms
-    # (pf module notes). Reference: the standard normal itself, on 10⁶ draws of a
-    # fixed seed. Kolmogorov–Smirnov p-value above 1e-3 (measured 0.81); mean and
-    # variance within 5 standard errors (1/√n and √(2/n); measured 0.04 and 1.2);
+    # The process noise's normals: a 256-layer ziggurat, two per 64-bit word of the
+    # Generator (pf module notes). Reference: the standard normal itself, on 10⁶ draws
+    # of a fixed seed. Kolmogorov–Smirnov p-value above 1e-3 (measured 0.83); mean and
+    # variance within 5 standard errors (1/√n and √(2/n); measured 0.15 and 0.54);
     # the tail beyond R = 3.654 (drawn by its own method) and the mass of the band
     # [1, 3.654] (where most wedge draws land) within 5 binomial standard deviations
     # of 2Φ(−R) and 2(Φ(−1) − Φ(−R)).
@@ -287,7 +287,7 @@ def test_ziggurat_normals():
         p = 2 * (norm.sf(lo) - norm.sf(hi))
         count = np.count_nonzero((np.abs(x) > lo) & (np.abs(x) <= hi))
         assert abs(count - n * p) < 5 * np.sqrt(n * p * (1 - p))
-    # Same seed, same bits; and only the Generator's own uniforms are used: a
+    # Same seed, same bits; and only the Generator's own words are used: a
     # Generator in the same state gives the same numbers.
     g = np.random.default_rng(11)
     np.testing.assert_array_equal(_normals(g, 1000), x[:1000])
@@ -296,9 +296,51 @@ def test_ziggurat_normals():
     np.testing.assert_array_equal(_normals(h, 1000), x[:1000])
 
 
+def test_inlined_pcg64_is_the_generators_stream():
+    # For PCG64 the loops step a copy of the bit generator's state (pf module notes):
+    # the numbers must be those of the same loops reading the bit generator's own
+    # next_uint64 (the path of any other bit generator), and the Generator must be
+    # left exactly where that path leaves it: its next words those random_raw gives
+    # after as many words. An odd count (its last high half unused) and a count with
+    # tail and wedge draws (10⁴ normals: ~150 misses) both.
+    from bearingsonly.filters.pf import _ZIG_F, _ZIG_K, _ZIG_W, _fill_normals, _normals, _words
+
+    a, b = np.random.default_rng(9), np.random.default_rng(9)
+    np.testing.assert_array_equal(_words(a, 1000), b.bit_generator.random_raw(1000))
+    assert a.bit_generator.state == b.bit_generator.state
+    for size in (1, 7, 10_000):
+        a, b = np.random.default_rng(5), np.random.default_rng(5)
+        fast = _normals(a, size)
+        slow = np.empty(size)
+        _fill_normals(b, False, np.zeros(4, dtype=np.uint64), slow, _ZIG_K, _ZIG_W, _ZIG_F)
+        np.testing.assert_array_equal(fast, slow)
+        assert a.bit_generator.state == b.bit_generator.state
+        np.testing.assert_array_equal(a.bit_generator.random_raw(3), b.bit_generator.random_raw(3))
+    # Another bit generator takes the pointer path: the same seed, the same numbers.
+    x = _normals(np.random.Generator(np.random.SFC64(3)), 5000)
+    np.testing.assert_array_equal(x, _normals(np.random.Generator(np.random.SFC64(3)), 5000))
+    assert abs(x.mean()) < 5 / np.sqrt(5000) and abs(x.var() - 1.0) < 5 * np.sqrt(2 / 5000)
+
+
+def test_compiled_exp_matches_numpy():
+    # The weights' exp (Cephes' Padé form in the pf module) against numpy's, for the
+    # arguments it is used on (v <= 0): within 2 ulp where the result is normal
+    # (measured 1), within one subnormal step below, 0 past −746.
+    from bearingsonly.filters.pf import _exps
+
+    rng = np.random.default_rng(4)
+    v = -np.concatenate([rng.exponential(5.0, 100_000), rng.uniform(0.0, 750.0, 100_000),
+                         [0.0, 1e-300, 1e-10, 708.0, 709.0, 740.0, 745.0, 745.2, 746.0, 1e5]])
+    ref, got = np.exp(v), _exps(v)
+    normal = ref >= np.finfo(float).tiny
+    assert np.all(np.abs(got - ref)[normal] <= 2 * np.spacing(ref[normal]))
+    assert np.all(np.abs(got - ref)[~normal] <= 5e-324)
+    assert _exps(np.array([0.0]))[0] == 1.0
+
+
 def test_compiled_arctan2_matches_numpy():
-    # The likelihood's angle (Cephes' rational arctan in the pf module) against
-    # numpy's arctan2: within 4 ulp of the result (measured: 1.3), over magnitudes
+    # The likelihood's angle (Cephes' rational arctan in the pf module, branch-free)
+    # against numpy's arctan2: within 4 ulp of the result (measured: 1.3), over magnitudes
     # 1e-13 to 1e13, every quadrant, small angles, and the axes.
     from bearingsonly.filters.pf import _angles
 

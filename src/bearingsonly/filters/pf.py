@@ -21,27 +21,56 @@ One step, for every run at once:
    (Silverman's rule; Ristic et al. use the Epanechnikov kernel, whose bandwidth
    differs by a constant factor; ``regularisation = 0`` is the plain SIR filter).
 
-Random numbers come only from the ``rng`` handed to each call, drawn in a fixed
-order (initial particles; process noise, run by run and particle by particle;
-per resampling, the systematic offsets; a pending kernel's noise), so the same
-seed gives the same bits on any executor.
+Random numbers come only from the ``rng`` handed to each call: its bit generator's
+64-bit words, in a fixed order (initial particles; process noise, run by run and
+particle by particle; per resampling, the systematic offsets; a pending kernel's
+noise), so the same seed gives the same bits on any executor.
 
 Decisions
 ---------
+Costs below are CPU time on the 2-core AMD EPYC (Zen 1, 2 GHz) of
+``benchmarks/results/filters.md``, 10,000 particles and 20 runs batched.
+
 * The innovation is computed as the angle between the particle's line of sight
   and the measured one, ``ν = atan2(sin z Δy − cos z Δx, cos z Δy + sin z Δx)``:
   one arctan2, already in [−π, π] (a target due south straddles ±π). The arctan2
   is compiled into the weight loop (Cephes' rational arctan after reduction to
-  ``|u| <= tan(π/8)``; within 2 ulp of numpy's), about half the cost of libm's.
+  ``|u| <= tan(π/8)``; within 2 ulp of numpy's) and written without branches, and
+  so is ``exp`` (Cephes' Padé form after a Cody-Waite reduction; within 2 ulp of
+  libm's), so the weight loop vectorises: 6.6 ns per arctan2 against numpy's 29,
+  4.7 per exp against 9.8, 18 ns per particle for the whole reweighting (30 when
+  the arctan2 branched and exp was libm's). numba's default error model would put
+  a branch to raise ZeroDivisionError at every division and stop the
+  vectorisation: these loops use the numpy error model. The four-lane partial sums
+  of the weights and their squares are in a fixed order (the same bits on any
+  machine).
 * Systematic resampling walks each run's cumulative weights once (O(N), compiled):
   the indices ``searchsorted`` would give row by row.
-* Normal deviates (process noise, kernel) come from a 256-layer ziggurat
-  (Marsaglia and Tsang 2000) compiled into the loops, fed by the Generator's own
-  53-bit uniforms ``rng.random()``: one uniform per normal on its fast path, ~30 %
-  cheaper here than numpy's or numba's ``standard_normal`` (which are ziggurats
-  too, behind a call per draw). The process noise takes as many normals as Q has
-  rank (:func:`noise_factor`; 4 for the constant-velocity model, whose Q is full
-  rank), and each run's particles are propagated in one compiled pass.
+* Random bits: for numpy's default bit generator, PCG64, the loops run PCG64's own
+  recurrence on a copy of its state and write the state back (module section
+  "random bits"): the words ``rng.bit_generator.random_raw()`` would give, 3.0 ns
+  each instead of 5.5 through the bit generator's function pointer (which other bit
+  generators use: the same stream, slower).
+* Normal deviates (process noise, kernel, initial particles) come from a 256-layer
+  ziggurat (Marsaglia and Tsang 2000) compiled into the loops, two per 64-bit word:
+  each 32-bit half gives 8 bits of layer, 1 of sign and 23 of abscissa, the layout
+  of numpy's own float32 ziggurat (the abscissa is resolved to 2^-23 of its layer,
+  ≤ 4e-7 standard deviations; the tail and wedge take 53-bit uniforms). 4.8-5.4 ns
+  per normal here, against 9 for the previous one-uniform-per-normal ziggurat
+  (44-bit abscissa from ``rng.random()``) and 17 for numpy's ``standard_normal``.
+  The process noise takes as many normals as Q has rank (:func:`noise_factor`; 4
+  for the constant-velocity model, whose Q is full rank), drawn inside the one
+  compiled pass that propagates each run's particles (24 ns per particle-step,
+  normals included; 50 before). A compiled call taking the Generator costs ~10 ns,
+  so the pair's code is written out where it is used rather than called.
+* Tried and dropped (measured): deferring the ziggurat's misses to the end of a
+  run's draws (so that blocks of words could be drawn by PCG64 jumped ahead, in
+  parallel) cost 5.8 ns per normal single-threaded; a 9-bit table lookup folding
+  the sign in was 13 % slower in the propagation loop; a ``prange`` over runs in
+  the reweighting was 2x slower in wall time with the second core busy (this
+  machine's other work) and spins the OpenMP threads between calls. The filter
+  runs on one core; the normals are serial by construction (one stream, fixed
+  order, batched equal to run-by-run).
 * Shrinkage ``a = sqrt(1 − h²)`` (Liu and West, "Combined parameter and state
   estimation in simulation-based filtering", in *Sequential Monte Carlo Methods in
   Practice*, 2001): the kernel alone adds ``h² D Dᵀ`` to the cloud's covariance at
@@ -69,7 +98,10 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
+from numba.np.random.generator_core import next_uint64
 from numpy.typing import NDArray
 
 from bearingsonly.filters.gaussian import safe_cholesky, symmetrize
@@ -235,8 +267,9 @@ class ParticleFilter:
         batch = np.broadcast_shapes(mean.shape[:-1], cov.shape[:-2])
         n = mean.shape[-1]
         L = np.broadcast_to(safe_cholesky(cov), (*batch, n, n))
-        eps = rng.standard_normal((*batch, self.particles, n))
-        x = mean[..., None, :] + np.einsum("...ij,...pj->...pi", L, eps)
+        eps = _normals(rng, int(np.prod(batch, dtype=np.int64)) * self.particles * n)
+        # matmul, not einsum: one BLAS call per run instead of einsum's generic loop
+        x = mean[..., None, :] + eps.reshape(*batch, self.particles, n) @ np.swapaxes(L, -1, -2)
         w = np.full((*batch, self.particles), 1.0 / self.particles)
         return ParticleCloud(x, w, np.zeros(batch, dtype=bool))
 
@@ -264,7 +297,10 @@ class ParticleFilter:
             out = (x.reshape(-1, n) @ F.T).reshape(x.shape)
         else:
             xf = np.ascontiguousarray(x).reshape(B, N, n)
-            out = _propagate(xf, F, G, rank, _require(rng), _ZIG_K, _ZIG_W, _ZIG_F)
+            rng = _require(rng)
+            native, st = _bit_source(rng)
+            out = _propagate(xf, F, G, rank, rng, native, st, _ZIG_K, _ZIG_W, _ZIG_F)
+            _bit_commit(rng, native, st)
             out = out.reshape(x.shape)
         return ParticleCloud(out, state.weights, state.resampled)
 
@@ -300,7 +336,9 @@ class ParticleFilter:
         rows = np.flatnonzero(need)
         u = rng.random(rows.size)
         idx = systematic_resample(wf[rows], u)
-        out = np.empty_like(xf) if rows.size == B else xf.copy()  # every row rewritten
+        out = np.empty_like(xf)
+        for b in np.flatnonzero(~need):  # the resampled rows are written below
+            out[b] = xf[b]
         kernel = None
         if self.regularisation > 0.0:
             centre, S = particle_moments(xf[rows], wf[rows])
@@ -335,14 +373,112 @@ def _kernel_factor(S: NDArray[np.float64]) -> NDArray[np.float64]:
 # Each particle's 4x4 products, its normal draws and its likelihood in one pass over
 # (runs, N, n) (numpy would make a dozen passes, each with a temporary of that size).
 
+# ---- random bits: the Generator's own 64-bit words
+# Every draw reads the 64-bit words ``rng.bit_generator.random_raw()`` would return,
+# in order. For the PCG64 bit generator (``np.random.default_rng``'s) the filter runs
+# PCG64's own recurrence (O'Neill 2014, the XSL-RR 128/64 variant numpy ships) on a
+# copy of the generator's state inlined in the loops, and writes the advanced state
+# back: the same words as through the bit generator's function pointer (5.5 ns per
+# word measured here), at 3.0 ns. Any other bit generator is read through that
+# pointer (:func:`numba.np.random.generator_core.next_uint64`), word for word the same
+# stream.
+_PCG_MULT_HI = np.uint64(2549297995355413924)  # PCG_DEFAULT_MULTIPLIER_128, numpy's pcg64.h
+_PCG_MULT_LO = np.uint64(4865540595714422341)
+_MASK64 = (1 << 64) - 1
+
+
+@intrinsic
+def _mulhi(typingctx, a, b):
+    """High 64 bits of the 128-bit product of two uint64 (one ``mul`` instruction)."""
+    sig = types.uint64(types.uint64, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        i128 = ir.IntType(128)
+        p = builder.mul(builder.zext(args[0], i128), builder.zext(args[1], i128))
+        return builder.trunc(builder.lshr(p, ir.Constant(i128, 64)), ir.IntType(64))
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pcg_step(
+    hi: np.uint64, lo: np.uint64, ihi: np.uint64, ilo: np.uint64
+) -> tuple[np.uint64, np.uint64, np.uint64]:
+    """One PCG64 step ``s ← s M + inc (mod 2^128)`` and the output ``rotr(hi ^ lo,
+    hi >> 58)`` of the new state (numpy's ``pcg64_next64``): ``(hi, lo, word)``."""
+    nlo = lo * _PCG_MULT_LO
+    nhi = _mulhi(lo, _PCG_MULT_LO) + lo * _PCG_MULT_HI + hi * _PCG_MULT_LO
+    lo = nlo + ilo
+    hi = nhi + ihi + np.uint64(lo < nlo)  # the carry of the low half
+    v = hi ^ lo
+    r = hi >> np.uint64(58)
+    return hi, lo, (v >> r) | (v << ((np.uint64(64) - r) & np.uint64(63)))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _word(
+    rng: np.random.Generator, native: bool, hi: np.uint64, lo: np.uint64, ihi: np.uint64,
+    ilo: np.uint64,
+) -> tuple[np.uint64, np.uint64, np.uint64]:
+    """The next 64-bit word of the stream and the new PCG64 state ``(hi, lo)``: a
+    :func:`_pcg_step` when ``native``, else the bit generator's ``next_uint64``."""
+    if native:
+        return _pcg_step(hi, lo, ihi, ilo)
+    return hi, lo, next_uint64(rng.bit_generator)
+
+
+def _bit_source(rng: np.random.Generator) -> tuple[bool, NDArray[np.uint64]]:
+    """``(native, state)`` for the compiled loops: ``state`` holds PCG64's 128-bit state
+    and increment as ``[hi, lo, inc hi, inc lo]`` when ``native`` (a PCG64 bit generator)."""
+    bg = rng.bit_generator
+    if type(bg) is np.random.PCG64:
+        s = bg.state["state"]
+        st = [s["state"] >> 64, s["state"] & _MASK64, s["inc"] >> 64, s["inc"] & _MASK64]
+        return True, np.array(st, dtype=np.uint64)
+    return False, np.zeros(4, dtype=np.uint64)
+
+
+def _bit_commit(rng: np.random.Generator, native: bool, st: NDArray[np.uint64]) -> None:
+    """Write the advanced PCG64 state back to the bit generator (its buffered 32-bit
+    half, which these loops never read, is kept)."""
+    if native:
+        bg = rng.bit_generator
+        state = bg.state
+        state["state"]["state"] = (int(st[0]) << 64) | int(st[1])
+        bg.state = state
+
+
+@njit(cache=True, nogil=True)
+def _fill_words(
+    rng: np.random.Generator, native: bool, st: NDArray[np.uint64], out: NDArray[np.uint64]
+) -> None:
+    """Fill ``out`` with the stream's next words (:func:`_word`); advances ``st``."""
+    hi, lo, ihi, ilo = st[0], st[1], st[2], st[3]
+    for j in range(out.size):
+        hi, lo, out[j] = _word(rng, native, hi, lo, ihi, ilo)
+    st[0], st[1] = hi, lo
+
+
+def _words(rng: np.random.Generator, size: int) -> NDArray[np.uint64]:
+    """``size`` words as the loops read them (for the tests and the benchmark)."""
+    out = np.empty(size, dtype=np.uint64)
+    native, st = _bit_source(rng)
+    _fill_words(rng, native, st, out)
+    _bit_commit(rng, native, st)
+    return out
+
+
+# ---- normal deviates
 # Ziggurat (Marsaglia and Tsang, "The ziggurat method for generating random
 # variables", J. Stat. Software 5(8), 2000) with 256 layers for the standard normal,
-# fed by the 53-bit uniforms ``rng.random()`` of the given Generator: 8 bits pick the
-# layer, 1 the sign, 44 the abscissa. One uniform per normal on the fast path (98.8 %
-# of draws); wedge and tail take more, from the same stream.
+# two per 64-bit word: each 32-bit half (the low one first) gives 8 bits for the
+# layer, 1 for the sign and 23 for the abscissa, the layout of numpy's own float32
+# ziggurat (``random_standard_normal_f``). The fast path (98.5 % of draws) takes
+# only its half; the rest (wedge, tail, retry) takes whole fresh words, the tail and
+# wedge uniforms with 53 bits.
 _ZIG_R = 3.6541528853610088  # start of the tail (256 layers)
 _ZIG_V = 4.92867323399e-3  # area of each layer under exp(-x²/2)
-_ZIG_BITS = 44
+_ZIG_BITS = 23
 
 
 def _ziggurat_tables() -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -352,7 +488,7 @@ def _ziggurat_tables() -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[
     ``x_1 = R``, ``f(x_{i+1}) = f(x_i) + V / x_i`` and ``x_256 = 0`` (``f(x) = e^{-x²/2}``);
     layer 0 is the base strip ``[0, V / f(R)] × [0, f(R)]``, whose part beyond ``R``
     stands for the tail. A uniform abscissa ``x = U x_i`` is accepted at once when
-    ``x < x_{i+1}`` (``U 2^44 < k_i``).
+    ``x < x_{i+1}`` (``U 2^23 < k_i``).
     """
     x = np.empty(257)
     x[0] = _ZIG_V / np.exp(-0.5 * _ZIG_R * _ZIG_R)
@@ -369,58 +505,82 @@ def _ziggurat_tables() -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[
 _ZIG_K, _ZIG_W, _ZIG_F = _ziggurat_tables()
 
 
-@njit(cache=True, nogil=True)
-def _fill_normals(
-    rng: np.random.Generator, out: NDArray[np.float64], zk: NDArray[np.int64],
-    zw: NDArray[np.float64], zf: NDArray[np.float64],
-) -> None:
-    """Fill ``out`` with standard normal deviates from ``rng``'s uniforms (ziggurat,
-    notes above), in order.
-
-    Written for speed (each of these measured several times the cost of a draw): the
-    tables ``_ZIG_K, _ZIG_W, _ZIG_F`` are arguments, not globals; the fast path is in
-    this loop and the rare rest (1.2 % of draws) in :func:`_ziggurat_slow`; the sign
-    is applied without a branch (a coin toss mispredicts half the time).
-    """
-    for j in range(out.size):
-        bits = np.int64(rng.random() * 9007199254740992.0)  # the uniform's 53 bits, exact
-        i = bits & 255
-        rabs = bits >> 9
-        x = rabs * zw[i]
-        if rabs >= zk[i]:
-            x = _ziggurat_slow(rng, i, x, zk, zw, zf)
-        out[j] = x * (1.0 - 2.0 * ((bits >> 8) & 1))
+@njit(cache=True, nogil=True, inline="always")
+def _zig_half(
+    u: np.uint64, zk: NDArray[np.int64], zw: NDArray[np.float64]
+) -> tuple[float, int, float, bool]:
+    """Fast path of one 32-bit half ``u``: ``(|x|, layer, sign, accepted)``."""
+    i = np.int64(u & np.uint64(255))
+    rabs = np.int64((u >> np.uint64(9)) & np.uint64(0x7FFFFF))
+    sign = 1.0 - 2.0 * np.float64((u >> np.uint64(8)) & np.uint64(1))
+    return rabs * zw[i], i, sign, rabs < zk[i]
 
 
 @njit(cache=True, nogil=True)
-def _ziggurat_slow(
-    rng: np.random.Generator, i: int, x: float, zk: NDArray[np.int64],
-    zw: NDArray[np.float64], zf: NDArray[np.float64],
-) -> float:
-    """``|X|`` after a draw ``x`` in layer ``i`` missed the fast path: the tail beyond R
-    (layer 0; Marsaglia 1964), else the wedge test, else a fresh draw (fresh layer and
-    abscissa; the sign bit of the first draw stays)."""
+def _zig_slow(
+    rng: np.random.Generator, native: bool, hi: np.uint64, lo: np.uint64, ihi: np.uint64,
+    ilo: np.uint64, i: int, x: float, zk: NDArray[np.int64], zw: NDArray[np.float64],
+    zf: NDArray[np.float64],
+) -> tuple[float, np.uint64, np.uint64]:
+    """``|X|`` after a half in layer ``i`` (abscissa ``x``) missed the fast path, and the
+    new state: the tail beyond R (layer 0; Marsaglia 1964), else the wedge test, else a
+    fresh draw (layer and abscissa from a fresh word's low half; the first sign stays)."""
+    scale = 1.0 / 9007199254740992.0  # 2^-53
     while True:
         if i == 0:
             while True:
-                a = -np.log(1.0 - rng.random()) / _ZIG_R
-                b = -np.log(1.0 - rng.random())
-                if b + b > a * a:
-                    return _ZIG_R + a
-        if zf[i] + rng.random() * (zf[i + 1] - zf[i]) < np.exp(-0.5 * x * x):
-            return x
-        bits = np.int64(rng.random() * 9007199254740992.0)
-        i = bits & 255
-        rabs = bits >> 9
-        x = rabs * zw[i]
-        if rabs < zk[i]:
-            return x
+                hi, lo, a = _word(rng, native, hi, lo, ihi, ilo)
+                hi, lo, b = _word(rng, native, hi, lo, ihi, ilo)
+                ea = -np.log(1.0 - np.float64(a >> np.uint64(11)) * scale) / _ZIG_R
+                eb = -np.log(1.0 - np.float64(b >> np.uint64(11)) * scale)
+                if eb + eb > ea * ea:
+                    return _ZIG_R + ea, hi, lo
+        hi, lo, c = _word(rng, native, hi, lo, ihi, ilo)
+        if zf[i] + np.float64(c >> np.uint64(11)) * scale * (zf[i + 1] - zf[i]) < np.exp(
+                -0.5 * x * x):
+            return x, hi, lo
+        hi, lo, c = _word(rng, native, hi, lo, ihi, ilo)
+        x, i, _, ok = _zig_half(c & np.uint64(0xFFFFFFFF), zk, zw)
+        if ok:
+            return x, hi, lo
 
+
+@njit(cache=True, nogil=True)
+def _fill_normals(
+    rng: np.random.Generator, native: bool, st: NDArray[np.uint64], out: NDArray[np.float64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
+) -> None:
+    """Fill ``out`` with standard normals in order, two per word (the low half, then
+    the high half; an odd count leaves its last word's high half unused); advances
+    ``st``.
+
+    Written for speed: the fast path inline, the rare rest in :func:`_zig_slow`; the
+    sign applied without a branch (a coin toss mispredicts half the time). The pair's
+    code is repeated in :func:`_propagate4_row` rather than called: a compiled call
+    taking the Generator costs ~10 ns here, more than the pair.
+    """
+    hi, lo, ihi, ilo = st[0], st[1], st[2], st[3]
+    n = out.size
+    low = np.uint64(0xFFFFFFFF)
+    for j in range(0, n, 2):
+        hi, lo, word = _word(rng, native, hi, lo, ihi, ilo)
+        x0, i0, s0, ok0 = _zig_half(word & low, zk, zw)
+        x1, i1, s1, ok1 = _zig_half(word >> np.uint64(32), zk, zw)
+        if not ok0:
+            x0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, x0, zk, zw, zf)
+        out[j] = x0 * s0
+        if j + 1 < n:
+            if not ok1:
+                x1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, x1, zk, zw, zf)
+            out[j + 1] = x1 * s1
+    st[0], st[1] = hi, lo
 
 def _normals(rng: np.random.Generator, size: int) -> NDArray[np.float64]:
     """``size`` standard normal deviates of :func:`_fill_normals` (for its tests)."""
     out = np.empty(size)
-    _fill_normals(rng, out, _ZIG_K, _ZIG_W, _ZIG_F)
+    native, st = _bit_source(rng)
+    _fill_normals(rng, native, st, out, _ZIG_K, _ZIG_W, _ZIG_F)
+    _bit_commit(rng, native, st)
     return out
 
 
@@ -436,34 +596,96 @@ _TAN_PI_8 = 0.41421356237309503
 
 @njit(cache=True, nogil=True, inline="always")
 def _angle(y: float, x: float) -> float:
-    """``atan2(y, x)`` in ``[−π, π]`` (0 at the origin), 2x faster than libm's here."""
+    """``atan2(y, x)`` in ``[−π, π]`` (0 at the origin), 2x faster than libm's here.
+
+    Branch-free (every choice a select), so that the weight loop vectorises:
+    ``t = min/max`` of ``|x|, |y|``; above ``tan(π/8)`` the reduction
+    ``atan t = π/4 + atan((t − 1)/(t + 1))`` is taken as one quotient
+    ``(min − max)/(min + max)``.
+    """
     ax, ay = abs(x), abs(y)
-    if ay > ax:
-        t = ax / ay
-        swap = True
-    elif ax > 0.0:
-        t = ay / ax
-        swap = False
-    else:
-        return 0.0
-    if t > _TAN_PI_8:  # atan t = π/4 + atan((t − 1)/(t + 1))
-        u = (t - 1.0) / (t + 1.0)
-        base = 0.25 * _PI
-    else:
-        u = t
-        base = 0.0
+    swap = ay > ax
+    lo = ax if swap else ay
+    hi = ay if swap else ax
+    big = lo > _TAN_PI_8 * hi
+    num = lo - hi if big else lo
+    den = lo + hi if big else hi
+    den = den if hi > 0.0 else 1.0  # the origin: u = 0
+    u = num / den
     z = u * u
     p = (((_AT_P[0] * z + _AT_P[1]) * z + _AT_P[2]) * z + _AT_P[3]) * z + _AT_P[4]
     q = ((((z + _AT_Q[0]) * z + _AT_Q[1]) * z + _AT_Q[2]) * z + _AT_Q[3]) * z + _AT_Q[4]
-    a = base + (u + u * z * p / q)
-    if swap:
-        a = 0.5 * _PI - a
-    if x < 0.0:
-        a = _PI - a
-    return math.copysign(a, y)  # branch-free: ν's sign is a coin toss
+    a = (0.25 * _PI if big else 0.0) + (u + u * z * p / q)
+    a = 0.5 * _PI - a if swap else a
+    a = _PI - a if x < 0.0 else a
+    return math.copysign(a, y)
 
 
-@njit(cache=True, nogil=True)
+@intrinsic
+def _as_float(typingctx, i):
+    """The float64 whose bits are the int64 ``i``."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+@intrinsic
+def _as_int(typingctx, f):
+    """The int64 whose bits are the float64 ``f``."""
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
+_LOG2E = 1.4426950408889634
+_LN2_HI = 6.93147180369123816490e-01  # Cephes/fdlibm split of ln 2: k LN2_HI exact
+_LN2_LO = 1.90821492927058770002e-10
+_ROUND = 6755399441055744.0  # 1.5 2^52: adding it rounds to an integer in the low bits
+_EXP_P = (1.26177193074810590878e-4, 3.02994407707441961300e-2, 9.99999999999999999910e-1)
+_EXP_Q = (3.00198505138664455042e-6, 2.52448340349684104192e-3, 2.27265548208155028766e-1,
+          2.00000000000000000009e0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _exp_neg(v: float) -> float:
+    """``exp(v)`` for ``v <= 0`` (0 below −746), within 2 ulp of libm's, branch-free
+    so that the loop around it vectorises (libm's ``exp`` is a call per element).
+
+    ``v = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite, ``k`` rounded by the
+    1.5 2^52 shift, which also leaves ``k`` in the low bits); ``e^r`` by Cephes'
+    Padé form ``1 + 2 r P(r²) / (Q(r²) − r P(r²))`` (exp.c, S. L. Moshier); ``2^k``
+    as two factors ``2^{k1} 2^{k2}`` built from their bits, each a normal number down
+    to ``k = −1077``, so the result rounds once, into the subnormals if it must.
+    """
+    v = v if v > -746.0 else -746.0
+    t = v * _LOG2E + _ROUND
+    k = t - _ROUND
+    r = (v - k * _LN2_HI) - k * _LN2_LO
+    rr = r * r
+    px = r * ((_EXP_P[0] * rr + _EXP_P[1]) * rr + _EXP_P[2])
+    qx = ((_EXP_Q[0] * rr + _EXP_Q[1]) * rr + _EXP_Q[2]) * rr + _EXP_Q[3]
+    e = 1.0 + 2.0 * (px / (qx - px))
+    ki = _as_int(t) - _as_int(_ROUND)
+    k1 = ki >> 1
+    return e * _as_float((k1 + 1023) << 52) * _as_float((ki - k1 + 1023) << 52)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _exps(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_exp_neg` elementwise (for the tests)."""
+    out = np.empty(v.size)
+    for i in range(v.size):
+        out[i] = _exp_neg(v[i])
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _angles(y: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`_angle` elementwise (for the tests)."""
     out = np.empty(y.size)
@@ -475,22 +697,23 @@ def _angles(y: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float6
 @njit(cache=True, nogil=True)
 def _propagate(
     x: NDArray[np.float64], F: NDArray[np.float64], G: NDArray[np.float64],
-    rank: NDArray[np.int64], rng: np.random.Generator, zk: NDArray[np.int64],
-    zw: NDArray[np.float64], zf: NDArray[np.float64],
+    rank: NDArray[np.int64], rng: np.random.Generator, native: bool, st: NDArray[np.uint64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``F x_bp + G_b w_bp`` for every particle of ``x (B, N, n)``, ``w ~ N(0, I_m)``
     with ``m = rank[b]`` normals per particle (the first ``m`` columns of ``G_b``);
-    a row with ``m = 0`` draws nothing. Draws in C order of (b, p, j)."""
+    a row with ``m = 0`` draws nothing. Draws in C order of (b, p, j), each row's as
+    one :func:`_fill_normals` call would; advances ``st``."""
     B, N, n = x.shape
     out = np.empty_like(x)
     buf = np.empty(N * n)
     for b in range(B):
         m = rank[b]
-        w = buf[: N * m]
-        _fill_normals(rng, w, zk, zw, zf)
-        if n == 4 and m == 4:  # written out: ~3x faster than the loops
-            _propagate4_row(x[b], F, G[b], w, out[b])
+        if n == 4 and m == 4:  # written out, draws in the loop: ~3x faster
+            _propagate4_row(x[b], F, G[b], rng, native, st, out[b], zk, zw, zf)
             continue
+        w = buf[: N * m]
+        _fill_normals(rng, native, st, w, zk, zw, zf)
         for p in range(N):
             for i in range(n):
                 acc = 0.0
@@ -502,13 +725,16 @@ def _propagate(
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _propagate4_row(
     x: NDArray[np.float64], F: NDArray[np.float64], G: NDArray[np.float64],
-    w: NDArray[np.float64], out: NDArray[np.float64],
+    rng: np.random.Generator, native: bool, st: NDArray[np.uint64], out: NDArray[np.float64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
 ) -> None:
-    """One row of :func:`_propagate` for ``n = m = 4``, the same draws in the same order;
-    ``G`` is lower triangular there (full rank: :func:`noise_factor`'s Cholesky factor)."""
+    """One row of :func:`_propagate` for ``n = m = 4``: the same normals as
+    :func:`_fill_normals` (two words per particle) and the same arithmetic, the draws
+    in the loop instead of through a buffer; ``G`` is lower triangular there (full
+    rank: :func:`noise_factor`'s Cholesky factor)."""
     f00, f01, f02, f03 = F[0, 0], F[0, 1], F[0, 2], F[0, 3]
     f10, f11, f12, f13 = F[1, 0], F[1, 1], F[1, 2], F[1, 3]
     f20, f21, f22, f23 = F[2, 0], F[2, 1], F[2, 2], F[2, 3]
@@ -517,8 +743,24 @@ def _propagate4_row(
     g10, g11 = G[1, 0], G[1, 1]
     g20, g21, g22 = G[2, 0], G[2, 1], G[2, 2]
     g30, g31, g32, g33 = G[3, 0], G[3, 1], G[3, 2], G[3, 3]
+    hi, lo, ihi, ilo = st[0], st[1], st[2], st[3]
+    low = np.uint64(0xFFFFFFFF)
     for p in range(x.shape[0]):
-        w0, w1, w2, w3 = w[4 * p], w[4 * p + 1], w[4 * p + 2], w[4 * p + 3]
+        hi, lo, word = _word(rng, native, hi, lo, ihi, ilo)
+        w0, i0, s0, ok0 = _zig_half(word & low, zk, zw)
+        w1, i1, s1, ok1 = _zig_half(word >> np.uint64(32), zk, zw)
+        if not ok0:
+            w0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, w0, zk, zw, zf)
+        if not ok1:
+            w1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, w1, zk, zw, zf)
+        hi, lo, word = _word(rng, native, hi, lo, ihi, ilo)
+        w2, i2, s2, ok2 = _zig_half(word & low, zk, zw)
+        w3, i3, s3, ok3 = _zig_half(word >> np.uint64(32), zk, zw)
+        if not ok2:
+            w2, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i2, w2, zk, zw, zf)
+        if not ok3:
+            w3, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i3, w3, zk, zw, zf)
+        w0, w1, w2, w3 = w0 * s0, w1 * s1, w2 * s2, w3 * s3
         x0, x1, x2, x3 = x[p, 0], x[p, 1], x[p, 2], x[p, 3]
         out[p, 0] = f00 * x0 + f01 * x1 + f02 * x2 + f03 * x3 + g00 * w0
         out[p, 1] = f10 * x0 + f11 * x1 + f12 * x2 + f13 * x3 + g10 * w0 + g11 * w1
@@ -526,20 +768,22 @@ def _propagate4_row(
                      + g20 * w0 + g21 * w1 + g22 * w2)
         out[p, 3] = (f30 * x0 + f31 * x1 + f32 * x2 + f33 * x3
                      + g30 * w0 + g31 * w1 + g32 * w2 + g33 * w3)
+    st[0], st[1] = hi, lo
 
 
 @njit(cache=True, nogil=True)
 def _add_kernel(
     x: NDArray[np.float64], rows: NDArray[np.int64], K: NDArray[np.float64],
-    rng: np.random.Generator, zk: NDArray[np.int64], zw: NDArray[np.float64],
-    zf: NDArray[np.float64],
+    rng: np.random.Generator, native: bool, st: NDArray[np.uint64], zk: NDArray[np.int64],
+    zw: NDArray[np.float64], zf: NDArray[np.float64],
 ) -> None:
-    """``x[rows[r], p] += K[r] ε_rp`` in place, ``ε ~ N(0, I)``."""
+    """``x[rows[r], p] += K[r] ε_rp`` in place, ``ε ~ N(0, I)`` (a :func:`_fill_normals`
+    call per row); advances ``st``."""
     N, n = x.shape[1], x.shape[2]
     e = np.empty(N * n)
     for r in range(rows.size):
         b = rows[r]
-        _fill_normals(rng, e, zk, zw, zf)
+        _fill_normals(rng, native, st, e, zk, zw, zf)
         for p in range(N):
             for i in range(n):
                 acc = 0.0
@@ -616,7 +860,7 @@ def _moments4_row(
     cov[3, 2] = cov[2, 3] = c32
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _reweight(
     x: NDArray[np.float64], w: NDArray[np.float64], sz: NDArray[np.float64],
     cz: NDArray[np.float64], s: NDArray[np.float64], half_inv_R: float,
@@ -629,25 +873,36 @@ def _reweight(
     the measured line of sight to the particle's (``Δ = x − s``). The exponent is
     taken relative to its row maximum; a row whose products all underflow is redone
     in the log domain (``log w − ν²/2R``).
+
+    Written as passes that vectorise (the numpy error model: a division by zero
+    makes inf or nan instead of a branch to raise; :func:`_angle` and
+    :func:`_exp_neg` branch-free) and scalar passes that only compare or add; the
+    sums run in four interleaved partial sums (fixed order: the same bits on any
+    machine).
     """
     B, N, _ = x.shape
     ess = np.empty(B)
     ll = np.empty(N)
+    ya = np.empty(N)
+    xa = np.empty(N)
     for b in range(B):
+        sb, cb, ox, oy = sz[b], cz[b], s[b, 0], s[b, 1]
+        xb = x[b]
+        for p in range(N):  # arctan2's arguments first, contiguous: 2x faster
+            dx = xb[p, 0] - ox
+            dy = xb[p, 1] - oy
+            ya[p] = sb * dy - cb * dx
+            xa[p] = cb * dy + sb * dx
+        for p in range(N):  # vectorised
+            nu = _angle(ya[p], xa[p])
+            ll[p] = -half_inv_R * nu * nu
         top = -np.inf
         for p in range(N):
-            dx = x[b, p, 0] - s[b, 0]
-            dy = x[b, p, 1] - s[b, 1]
-            nu = _angle(sz[b] * dy - cz[b] * dx, cz[b] * dy + sz[b] * dx)
-            v = -half_inv_R * nu * nu
-            ll[p] = v
-            if v > top:
-                top = v
-        total = 0.0
-        for p in range(N):
-            e = w[b, p] * np.exp(ll[p] - top)
-            out[b, p] = e
-            total += e
+            top = ll[p] if ll[p] > top else top
+        row = out[b]
+        for p in range(N):  # vectorised
+            row[p] = w[b, p] * _exp_neg(ll[p] - top)
+        total, sq = _sum_and_squares(row)
         if not total > 0.0:  # every product underflowed: the log domain
             top = -np.inf
             for p in range(N):
@@ -655,19 +910,36 @@ def _reweight(
                 ll[p] = v
                 if v > top:
                     top = v
-            total = 0.0
             for p in range(N):
-                e = np.exp(ll[p] - top)
-                out[b, p] = e
-                total += e
+                row[p] = _exp_neg(ll[p] - top)
+            total, sq = _sum_and_squares(row)
         inv = 1.0 / total
-        sq = 0.0
-        for p in range(N):
-            e = out[b, p] * inv
-            out[b, p] = e
-            sq += e * e
-        ess[b] = 1.0 / sq
+        for p in range(N):  # vectorised
+            row[p] *= inv
+        ess[b] = total * total / sq
     return ess
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sum_and_squares(a: NDArray[np.float64]) -> tuple[float, float]:
+    """``(Σ a, Σ a²)`` in four interleaved partial sums (independent adds in flight)."""
+    s0 = s1 = s2 = s3 = 0.0
+    q0 = q1 = q2 = q3 = 0.0
+    n4 = a.size - a.size % 4
+    for p in range(0, n4, 4):
+        a0, a1, a2, a3 = a[p], a[p + 1], a[p + 2], a[p + 3]
+        s0 += a0
+        s1 += a1
+        s2 += a2
+        s3 += a3
+        q0 += a0 * a0
+        q1 += a1 * a1
+        q2 += a2 * a2
+        q3 += a3 * a3
+    for p in range(n4, a.size):
+        s0 += a[p]
+        q0 += a[p] * a[p]
+    return (s0 + s1) + (s2 + s3), (q0 + q1) + (q2 + q3)
 
 
 @njit(cache=True, nogil=True)
@@ -712,7 +984,9 @@ def _draw_kernel(state: ParticleCloud, rng: np.random.Generator) -> ParticleClou
     K = state.kernel.reshape(-1, n, n)
     rows = np.flatnonzero(np.any(K != 0.0, axis=(-2, -1)))
     xf = x.reshape(-1, N, n).copy()
-    _add_kernel(xf, rows, K[rows], rng, _ZIG_K, _ZIG_W, _ZIG_F)
+    native, st = _bit_source(rng)
+    _add_kernel(xf, rows, K[rows], rng, native, st, _ZIG_K, _ZIG_W, _ZIG_F)
+    _bit_commit(rng, native, st)
     return ParticleCloud(xf.reshape(x.shape), state.weights, state.resampled)
 
 
