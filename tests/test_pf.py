@@ -303,7 +303,7 @@ def test_inlined_pcg64_is_the_generators_stream():
     # left exactly where that path leaves it: its next words those random_raw gives
     # after as many words. An odd count (its last high half unused) and a count with
     # tail and wedge draws (10⁴ normals: ~150 misses) both.
-    from bearingsonly.filters.pf import _ZIG_F, _ZIG_K, _ZIG_W, _fill_normals, _normals, _words
+    from bearingsonly.filters.pf import _ZIG_K, _ZIG_W, _fill_normals, _normals, _words
 
     a, b = np.random.default_rng(9), np.random.default_rng(9)
     np.testing.assert_array_equal(_words(a, 1000), b.bit_generator.random_raw(1000))
@@ -312,7 +312,7 @@ def test_inlined_pcg64_is_the_generators_stream():
         a, b = np.random.default_rng(5), np.random.default_rng(5)
         fast = _normals(a, size)
         slow = np.empty(size)
-        _fill_normals(b, False, np.zeros(4, dtype=np.uint64), slow, _ZIG_K, _ZIG_W, _ZIG_F)
+        _fill_normals(b, False, np.zeros(4, dtype=np.uint64), slow, _ZIG_K, _ZIG_W)
         np.testing.assert_array_equal(fast, slow)
         assert a.bit_generator.state == b.bit_generator.state
         np.testing.assert_array_equal(a.bit_generator.random_raw(3), b.bit_generator.random_raw(3))

@@ -60,17 +60,20 @@ Costs below are CPU time on the 2-core AMD EPYC (Zen 1, 2 GHz) of
   (44-bit abscissa from ``rng.random()``) and 17 for numpy's ``standard_normal``.
   The process noise takes as many normals as Q has rank (:func:`noise_factor`; 4
   for the constant-velocity model, whose Q is full rank), drawn inside the one
-  compiled pass that propagates each run's particles (24 ns per particle-step,
-  normals included; 50 before). A compiled call taking the Generator costs ~10 ns,
-  so the pair's code is written out where it is used rather than called.
+  compiled pass that propagates each run's particles (22 ns per particle-step,
+  normals included; 50 before). Compiled calls are dear here (numba copies every
+  array's descriptor and counts references): the pair's fast path is written out
+  where it is used, and the rare slow path, a call, reads the tables compiled in
+  rather than as arguments, which alone made the whole loop 10 % faster.
 * Tried and dropped (measured): deferring the ziggurat's misses to the end of a
   run's draws (so that blocks of words could be drawn by PCG64 jumped ahead, in
-  parallel) cost 5.8 ns per normal single-threaded; a 9-bit table lookup folding
-  the sign in was 13 % slower in the propagation loop; a ``prange`` over runs in
-  the reweighting was 2x slower in wall time with the second core busy (this
-  machine's other work) and spins the OpenMP threads between calls. The filter
-  runs on one core; the normals are serial by construction (one stream, fixed
-  order, batched equal to run-by-run).
+  parallel) gained nothing single-threaded; a 9-bit table lookup folding the sign
+  in was 13 % slower in the propagation loop; copying the rows that a resampling
+  keeps while the weights pass had them in cache saved 2 % of the measurement
+  update; a ``prange`` over runs in the reweighting was 2x slower in wall time with
+  the second core busy (this machine's other work) and spins the OpenMP threads
+  between calls. The filter runs on one core; the normals are serial by
+  construction (one stream, fixed order, batched equal to run-by-run).
 * Shrinkage ``a = sqrt(1 − h²)`` (Liu and West, "Combined parameter and state
   estimation in simulation-based filtering", in *Sequential Monte Carlo Methods in
   Practice*, 2001): the kernel alone adds ``h² D Dᵀ`` to the cloud's covariance at
@@ -299,7 +302,7 @@ class ParticleFilter:
             xf = np.ascontiguousarray(x).reshape(B, N, n)
             rng = _require(rng)
             native, st = _bit_source(rng)
-            out = _propagate(xf, F, G, rank, rng, native, st, _ZIG_K, _ZIG_W, _ZIG_F)
+            out = _propagate(xf, F, G, rank, rng, native, st, _ZIG_K, _ZIG_W)
             _bit_commit(rng, native, st)
             out = out.reshape(x.shape)
         return ParticleCloud(out, state.weights, state.resampled)
@@ -519,13 +522,18 @@ def _zig_half(
 @njit(cache=True, nogil=True)
 def _zig_slow(
     rng: np.random.Generator, native: bool, hi: np.uint64, lo: np.uint64, ihi: np.uint64,
-    ilo: np.uint64, i: int, x: float, zk: NDArray[np.int64], zw: NDArray[np.float64],
-    zf: NDArray[np.float64],
+    ilo: np.uint64, i: int, x: float,
 ) -> tuple[float, np.uint64, np.uint64]:
     """``|X|`` after a half in layer ``i`` (abscissa ``x``) missed the fast path, and the
     new state: the tail beyond R (layer 0; Marsaglia 1964), else the wedge test, else a
-    fresh draw (layer and abscissa from a fresh word's low half; the first sign stays)."""
+    fresh draw (layer and abscissa from a fresh word's low half; the first sign stays).
+
+    The tables are the module's, compiled in: as arguments, their descriptors were
+    copied at every call, and the mere presence of that call in the draw loops made
+    the propagation 10 % slower (24.6 against 22.1 ns per particle-step).
+    """
     scale = 1.0 / 9007199254740992.0  # 2^-53
+    zk, zw, zf = _ZIG_K, _ZIG_W, _ZIG_F
     while True:
         if i == 0:
             while True:
@@ -548,7 +556,7 @@ def _zig_slow(
 @njit(cache=True, nogil=True)
 def _fill_normals(
     rng: np.random.Generator, native: bool, st: NDArray[np.uint64], out: NDArray[np.float64],
-    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64],
 ) -> None:
     """Fill ``out`` with standard normals in order, two per word (the low half, then
     the high half; an odd count leaves its last word's high half unused); advances
@@ -557,7 +565,7 @@ def _fill_normals(
     Written for speed: the fast path inline, the rare rest in :func:`_zig_slow`; the
     sign applied without a branch (a coin toss mispredicts half the time). The pair's
     code is repeated in :func:`_propagate4_row` rather than called: a compiled call
-    taking the Generator costs ~10 ns here, more than the pair.
+    taking the Generator and the tables costs more than the pair.
     """
     hi, lo, ihi, ilo = st[0], st[1], st[2], st[3]
     n = out.size
@@ -567,11 +575,11 @@ def _fill_normals(
         x0, i0, s0, ok0 = _zig_half(word & low, zk, zw)
         x1, i1, s1, ok1 = _zig_half(word >> np.uint64(32), zk, zw)
         if not ok0:
-            x0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, x0, zk, zw, zf)
+            x0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, x0)
         out[j] = x0 * s0
         if j + 1 < n:
             if not ok1:
-                x1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, x1, zk, zw, zf)
+                x1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, x1)
             out[j + 1] = x1 * s1
     st[0], st[1] = hi, lo
 
@@ -579,7 +587,7 @@ def _normals(rng: np.random.Generator, size: int) -> NDArray[np.float64]:
     """``size`` standard normal deviates of :func:`_fill_normals` (for its tests)."""
     out = np.empty(size)
     native, st = _bit_source(rng)
-    _fill_normals(rng, native, st, out, _ZIG_K, _ZIG_W, _ZIG_F)
+    _fill_normals(rng, native, st, out, _ZIG_K, _ZIG_W)
     _bit_commit(rng, native, st)
     return out
 
@@ -698,7 +706,7 @@ def _angles(y: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float6
 def _propagate(
     x: NDArray[np.float64], F: NDArray[np.float64], G: NDArray[np.float64],
     rank: NDArray[np.int64], rng: np.random.Generator, native: bool, st: NDArray[np.uint64],
-    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``F x_bp + G_b w_bp`` for every particle of ``x (B, N, n)``, ``w ~ N(0, I_m)``
     with ``m = rank[b]`` normals per particle (the first ``m`` columns of ``G_b``);
@@ -710,10 +718,10 @@ def _propagate(
     for b in range(B):
         m = rank[b]
         if n == 4 and m == 4:  # written out, draws in the loop: ~3x faster
-            _propagate4_row(x[b], F, G[b], rng, native, st, out[b], zk, zw, zf)
+            _propagate4_row(x[b], F, G[b], rng, native, st, out[b], zk, zw)
             continue
         w = buf[: N * m]
-        _fill_normals(rng, native, st, w, zk, zw, zf)
+        _fill_normals(rng, native, st, w, zk, zw)
         for p in range(N):
             for i in range(n):
                 acc = 0.0
@@ -729,7 +737,7 @@ def _propagate(
 def _propagate4_row(
     x: NDArray[np.float64], F: NDArray[np.float64], G: NDArray[np.float64],
     rng: np.random.Generator, native: bool, st: NDArray[np.uint64], out: NDArray[np.float64],
-    zk: NDArray[np.int64], zw: NDArray[np.float64], zf: NDArray[np.float64],
+    zk: NDArray[np.int64], zw: NDArray[np.float64],
 ) -> None:
     """One row of :func:`_propagate` for ``n = m = 4``: the same normals as
     :func:`_fill_normals` (two words per particle) and the same arithmetic, the draws
@@ -750,16 +758,16 @@ def _propagate4_row(
         w0, i0, s0, ok0 = _zig_half(word & low, zk, zw)
         w1, i1, s1, ok1 = _zig_half(word >> np.uint64(32), zk, zw)
         if not ok0:
-            w0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, w0, zk, zw, zf)
+            w0, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i0, w0)
         if not ok1:
-            w1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, w1, zk, zw, zf)
+            w1, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i1, w1)
         hi, lo, word = _word(rng, native, hi, lo, ihi, ilo)
         w2, i2, s2, ok2 = _zig_half(word & low, zk, zw)
         w3, i3, s3, ok3 = _zig_half(word >> np.uint64(32), zk, zw)
         if not ok2:
-            w2, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i2, w2, zk, zw, zf)
+            w2, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i2, w2)
         if not ok3:
-            w3, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i3, w3, zk, zw, zf)
+            w3, hi, lo = _zig_slow(rng, native, hi, lo, ihi, ilo, i3, w3)
         w0, w1, w2, w3 = w0 * s0, w1 * s1, w2 * s2, w3 * s3
         x0, x1, x2, x3 = x[p, 0], x[p, 1], x[p, 2], x[p, 3]
         out[p, 0] = f00 * x0 + f01 * x1 + f02 * x2 + f03 * x3 + g00 * w0
@@ -775,7 +783,7 @@ def _propagate4_row(
 def _add_kernel(
     x: NDArray[np.float64], rows: NDArray[np.int64], K: NDArray[np.float64],
     rng: np.random.Generator, native: bool, st: NDArray[np.uint64], zk: NDArray[np.int64],
-    zw: NDArray[np.float64], zf: NDArray[np.float64],
+    zw: NDArray[np.float64],
 ) -> None:
     """``x[rows[r], p] += K[r] ε_rp`` in place, ``ε ~ N(0, I)`` (a :func:`_fill_normals`
     call per row); advances ``st``."""
@@ -783,7 +791,7 @@ def _add_kernel(
     e = np.empty(N * n)
     for r in range(rows.size):
         b = rows[r]
-        _fill_normals(rng, native, st, e, zk, zw, zf)
+        _fill_normals(rng, native, st, e, zk, zw)
         for p in range(N):
             for i in range(n):
                 acc = 0.0
@@ -985,7 +993,7 @@ def _draw_kernel(state: ParticleCloud, rng: np.random.Generator) -> ParticleClou
     rows = np.flatnonzero(np.any(K != 0.0, axis=(-2, -1)))
     xf = x.reshape(-1, N, n).copy()
     native, st = _bit_source(rng)
-    _add_kernel(xf, rows, K[rows], rng, native, st, _ZIG_K, _ZIG_W, _ZIG_F)
+    _add_kernel(xf, rows, K[rows], rng, native, st, _ZIG_K, _ZIG_W)
     _bit_commit(rng, native, st)
     return ParticleCloud(xf.reshape(x.shape), state.weights, state.resampled)
 
