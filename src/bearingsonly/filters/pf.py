@@ -97,6 +97,8 @@ Costs below are CPU time on the 2-core AMD EPYC (Zen 1, 2 GHz) of
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -301,9 +303,8 @@ class ParticleFilter:
         else:
             xf = np.ascontiguousarray(x).reshape(B, N, n)
             rng = _require(rng)
-            native, st = _bit_source(rng)
-            out = _propagate(xf, F, G, rank, rng, native, st, _ZIG_K, _ZIG_W)
-            _bit_commit(rng, native, st)
+            with _bits(rng) as (native, st):
+                out = _propagate(xf, F, G, rank, rng, native, st, _ZIG_K, _ZIG_W)
             out = out.reshape(x.shape)
         return ParticleCloud(out, state.weights, state.resampled)
 
@@ -381,8 +382,9 @@ def _kernel_factor(S: NDArray[np.float64]) -> NDArray[np.float64]:
 # in order. For the PCG64 bit generator (``np.random.default_rng``'s) the filter runs
 # PCG64's own recurrence (O'Neill 2014, the XSL-RR 128/64 variant numpy ships) on a
 # copy of the generator's state inlined in the loops, and writes the advanced state
-# back: the same words as through the bit generator's function pointer (5.5 ns per
-# word measured here), at 3.0 ns. Any other bit generator is read through that
+# back, holding the bit generator's lock meanwhile (:func:`_bits`): the same words as
+# through the bit generator's function pointer (5.5 ns per word measured here), at
+# 3.0 ns. Any other bit generator is read through that
 # pointer (:func:`numba.np.random.generator_core.next_uint64`), word for word the same
 # stream.
 _PCG_MULT_HI = np.uint64(2549297995355413924)  # PCG_DEFAULT_MULTIPLIER_128, numpy's pcg64.h
@@ -430,24 +432,26 @@ def _word(
     return hi, lo, next_uint64(rng.bit_generator)
 
 
-def _bit_source(rng: np.random.Generator) -> tuple[bool, NDArray[np.uint64]]:
-    """``(native, state)`` for the compiled loops: ``state`` holds PCG64's 128-bit state
-    and increment as ``[hi, lo, inc hi, inc lo]`` when ``native`` (a PCG64 bit generator)."""
+@contextmanager
+def _bits(rng: np.random.Generator) -> Iterator[tuple[bool, NDArray[np.uint64]]]:
+    """``(native, state)`` for the compiled loops, under the bit generator's lock.
+
+    ``native`` for a PCG64 bit generator: ``state`` then holds its 128-bit state and
+    increment as ``[hi, lo, inc hi, inc lo]``, and the advanced state is written
+    back on exit (its buffered 32-bit half, which the loops never read, is kept).
+    Otherwise the loops call the bit generator itself and ``state`` is unused.
+    """
     bg = rng.bit_generator
-    if type(bg) is np.random.PCG64:
-        s = bg.state["state"]
-        st = [s["state"] >> 64, s["state"] & _MASK64, s["inc"] >> 64, s["inc"] & _MASK64]
-        return True, np.array(st, dtype=np.uint64)
-    return False, np.zeros(4, dtype=np.uint64)
-
-
-def _bit_commit(rng: np.random.Generator, native: bool, st: NDArray[np.uint64]) -> None:
-    """Write the advanced PCG64 state back to the bit generator (its buffered 32-bit
-    half, which these loops never read, is kept)."""
-    if native:
-        bg = rng.bit_generator
+    with bg.lock:
+        if type(bg) is not np.random.PCG64:
+            yield False, np.zeros(4, dtype=np.uint64)
+            return
         state = bg.state
-        state["state"]["state"] = (int(st[0]) << 64) | int(st[1])
+        s = state["state"]
+        st = np.array([s["state"] >> 64, s["state"] & _MASK64, s["inc"] >> 64,
+                       s["inc"] & _MASK64], dtype=np.uint64)
+        yield True, st
+        s["state"] = (int(st[0]) << 64) | int(st[1])
         bg.state = state
 
 
@@ -465,9 +469,8 @@ def _fill_words(
 def _words(rng: np.random.Generator, size: int) -> NDArray[np.uint64]:
     """``size`` words as the loops read them (for the tests and the benchmark)."""
     out = np.empty(size, dtype=np.uint64)
-    native, st = _bit_source(rng)
-    _fill_words(rng, native, st, out)
-    _bit_commit(rng, native, st)
+    with _bits(rng) as (native, st):
+        _fill_words(rng, native, st, out)
     return out
 
 
@@ -586,9 +589,8 @@ def _fill_normals(
 def _normals(rng: np.random.Generator, size: int) -> NDArray[np.float64]:
     """``size`` standard normal deviates of :func:`_fill_normals` (for its tests)."""
     out = np.empty(size)
-    native, st = _bit_source(rng)
-    _fill_normals(rng, native, st, out, _ZIG_K, _ZIG_W)
-    _bit_commit(rng, native, st)
+    with _bits(rng) as (native, st):
+        _fill_normals(rng, native, st, out, _ZIG_K, _ZIG_W)
     return out
 
 
@@ -992,9 +994,8 @@ def _draw_kernel(state: ParticleCloud, rng: np.random.Generator) -> ParticleClou
     K = state.kernel.reshape(-1, n, n)
     rows = np.flatnonzero(np.any(K != 0.0, axis=(-2, -1)))
     xf = x.reshape(-1, N, n).copy()
-    native, st = _bit_source(rng)
-    _add_kernel(xf, rows, K[rows], rng, native, st, _ZIG_K, _ZIG_W)
-    _bit_commit(rng, native, st)
+    with _bits(rng) as (native, st):
+        _add_kernel(xf, rows, K[rows], rng, native, st, _ZIG_K, _ZIG_W)
     return ParticleCloud(xf.reshape(x.shape), state.weights, state.resampled)
 
 
