@@ -15,7 +15,7 @@ Dask within 10 % of the local pool.
 
 Memory: ``MEMORY_RUNS`` runs (default 10,000) of a cheap case (``fixed × ckf`` on
 ``scenario4`` with its keep-out radii removed, so the fixed strategy needs no safety
-lookahead; 181 steps, so every run stores what a real one does), run by the real
+lookahead, and without the planning limit, ``[planner] limit_width = 0``; 181 steps, so every run stores what a real one does), run by the real
 command line (``python -m bearingsonly run ... --workers 2 --no-report``) in a child
 process, whose memory and that of its workers are sampled every 0.25 s (RSS, and PSS,
 which shares the pages the forked workers have in common instead of counting them in
@@ -119,7 +119,10 @@ def _memory(runs: int) -> str:
     base = resolve_scenario(SCENARIO).to_dict()
     for threat in base.get("threats", []):
         threat.pop("keepout_km", None)
-    cheap = parse_scenario({**base, "name": f"{SCENARIO}-cheap"})
+    # Nor the planning limit: every run would search its trajectory (about a second),
+    # and this measures what a campaign stores, not what it computes.
+    planner = {**base.get("planner", {}), "limit_width": 0}
+    cheap = parse_scenario({**base, "name": f"{SCENARIO}-cheap", "planner": planner})
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         toml = root / "cheap.toml"

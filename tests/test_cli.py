@@ -237,6 +237,47 @@ def test_sigkill_mid_campaign_then_resume_is_bit_identical(capsys, tmp_path, tom
     assert got == ref.summary
 
 
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
+    # SIGTERM to the command line alone (not its group): it must stop its worker
+    # processes itself, which would otherwise outlive it and keep computing.
+    out = tmp_path / "terminated"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bearingsonly", "run", str(toml), "--runs", "200",
+         "--strategies", "fixed,random", "--filters", "ckf", "--out", str(out),
+         "--no-report", "--workers", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True, text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(_finished(out / "runs")) < 2:
+            assert proc.poll() is None, "the campaign ended before it could be terminated"
+            assert time.monotonic() < deadline, "no run finished within 60 s"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=60)
+        deadline = time.monotonic() + 10.0
+        while _group_alive(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        alive = _group_alive(proc.pid)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert "terminated; the finished runs are kept" in stderr
+    assert not alive, "worker processes outlived the command line"
+    assert 2 <= len(_finished(out / "runs")) < 200
+    assert not (out / "results.nc").exists()
+
+
 # --------------------------------------------------------------------------- other commands
 
 

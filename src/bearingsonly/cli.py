@@ -26,7 +26,8 @@ campaign without ``--resume``, an unreachable scheduler, a campaign whose arrays
 files would not fit in memory or on disk, a ``report`` directory that is not a
 readable finished campaign), reported in one line on standard error before anything
 is written; 1 when a run fails (the finished runs are
-kept: continue with ``--resume``); 130 when interrupted.
+kept: continue with ``--resume``); 130 when interrupted (Ctrl-C) and 143 when
+terminated (SIGTERM): both stop the worker processes first and keep the finished runs.
 
 Decision: ``--workers`` and ``--scheduler`` exclude each other (with a cluster its
 workers run the campaign), rather than one silently ignoring the other.
@@ -35,8 +36,11 @@ workers run the campaign), rather than one silently ignoring the other.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -223,9 +227,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return _fail(_campaign_message(exc, args.scenario))
     except RunError as exc:
         return _fail(f"{exc}; the finished runs are kept in {out} (continue with --resume)", 1)
-    except KeyboardInterrupt:
-        _fail(f"interrupted; the finished runs are kept in {out} (continue with --resume)")
-        return 130
+    except KeyboardInterrupt as exc:
+        _fail(f"{_stop_word(exc)}; the finished runs are kept in {out} (continue with --resume)")
+        return _stop_status(exc)
     print(
         f"{_PROG}: {result.computed} runs computed, {result.reused} resumed; results in {out}",
         file=sys.stderr,
@@ -291,9 +295,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         return _fail(_campaign_message(exc, "scenario"))
     except RunError as exc:
         return _fail(str(exc), 1)
-    except KeyboardInterrupt:
-        _fail("interrupted")
-        return 130
+    except KeyboardInterrupt as exc:
+        _fail(_stop_word(exc))
+        return _stop_status(exc)
     if path is not None:
         print(path)
     return 0
@@ -371,12 +375,43 @@ def _parser() -> _Parser:
     return parser
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be, so that it takes the same way out."""
+
+
+def _stop_word(exc: KeyboardInterrupt) -> str:
+    return "terminated" if isinstance(exc, _Terminated) else "interrupted"
+
+
+def _stop_status(exc: KeyboardInterrupt) -> int:
+    return 128 + signal.SIGTERM if isinstance(exc, _Terminated) else 130
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Any:
+    """SIGTERM stops a campaign as Ctrl-C does: the executors' clean-up terminates the
+    worker processes (otherwise they outlive the command line and keep computing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (see module notes)."""
     parser = _parser()
     try:
         args = parser.parse_args(argv)
         handler: Callable[[argparse.Namespace], int] = args.handler
-        return handler(args)
+        with _sigterm_as_interrupt():
+            return handler(args)
     except _UsageError as exc:
         return _fail(str(exc))
