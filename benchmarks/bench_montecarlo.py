@@ -15,11 +15,12 @@ Dask within 10 % of the local pool.
 
 Memory: ``MEMORY_RUNS`` runs (default 10,000) of a cheap case (``fixed × ckf`` on
 ``scenario4`` with its keep-out radii removed, so the fixed strategy needs no safety
-lookahead, and without the planning limit, ``[planner] limit_width = 0``; 181 steps, so every run stores what a real one does), run by the real
-command line (``python -m bearingsonly run ... --workers 2 --no-report``) in a child
-process, whose memory and that of its workers are sampled every 0.25 s (RSS, and PSS,
-which shares the pages the forked workers have in common instead of counting them in
-every process).
+lookahead, and without the planning limit, ``[planner] limit_width = 0``; 181 steps,
+so every run stores what a real one does), run by the real command line
+(``python -m bearingsonly run ... --workers 2 --no-report``) in a child process, whose
+memory and that of its workers are sampled every 0.25 s (RSS, and PSS, which shares
+the pages the forked workers have in common instead of counting them in every
+process).
 Goal: well under 1 GB.
 
 ``BENCH_MONTECARLO_RUNS`` and ``BENCH_MONTECARLO_MEMORY_RUNS`` override the run counts
