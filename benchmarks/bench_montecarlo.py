@@ -24,7 +24,8 @@ process).
 Goal: well under 1 GB.
 
 ``BENCH_MONTECARLO_RUNS`` and ``BENCH_MONTECARLO_MEMORY_RUNS`` override the run counts
-(for a quick look; the report states the counts used).
+(for a quick look; the report states the counts used; a memory count of 0 skips that
+part).
 """
 
 from __future__ import annotations
@@ -176,7 +177,9 @@ def _memory(runs: int) -> str:
 
 def main() -> str:
     """Run both measurements; return the markdown body of the report."""
-    return "\n\n".join([_throughput(RUNS), _memory(MEMORY_RUNS)])
+    memory = (_memory(MEMORY_RUNS) if MEMORY_RUNS > 0 else
+              "## Memory\n\nNot measured in this run (`BENCH_MONTECARLO_MEMORY_RUNS=0`).")
+    return "\n\n".join([_throughput(RUNS), memory])
 
 
 if __name__ == "__main__":
