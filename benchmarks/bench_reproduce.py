@@ -53,9 +53,10 @@ def render(timings: dict) -> str:
     for s in stages:
         by_kind[s["stage"]] += float(s["wall_s"])
     names = list(dict.fromkeys(s["scenario"] for s in stages if s["stage"] == "campaign"))
-    full = timings["runs"] == 100 and tuple(names) == SCENARIOS
-    verdict = ("met" if total <= GOAL_S else "NOT met") if full else (
-        "not judged: this is not the full reproduction (all seven scenarios, 100 runs)")
+    # The reproduction adds stages of its own (the three-target sum campaign, the ε sweep).
+    full = timings["runs"] == 100 and set(SCENARIOS) <= set(names)
+    verdict = ("met" if total <= GOAL_S else f"NOT met ({total / GOAL_S:.1f}x over)") if full \
+        else "not judged: this is not the full reproduction (every built-in, 100 runs)"
     lines = [
         f"`bearingsonly reproduce --runs {timings['runs']}` (seed {timings['seed']}, workers "
         f"{timings['workers'] or 'default: every CPU'}, scenarios {', '.join(names)}): "
@@ -84,7 +85,8 @@ def render(timings: dict) -> str:
                 (
                     s["stage"],
                     s["scenario"],
-                    len(cases_for(s["scenario"])) if s["stage"] == "campaign" else "",
+                    len(cases_for(s["scenario"]))
+                    if s["stage"] == "campaign" and s["scenario"] in SCENARIOS else "",
                     f"{float(s['wall_s']):.1f}",
                     f"{100 * float(s['wall_s']) / total:.1f}",
                 )
