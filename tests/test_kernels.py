@@ -9,7 +9,12 @@ import pytest
 
 from bearingsonly.models import ConstantVelocity
 from bearingsonly.planning.geodesic import detour_map
-from bearingsonly.planning.kernels import closing_terminal, cost_to_go_terminal, information_rewards
+from bearingsonly.planning.kernels import (
+    closing_terminal,
+    cost_to_go_terminal,
+    expected_values,
+    information_rewards,
+)
 from bearingsonly.planning.lattice import build_tree
 from bearingsonly.planning.mdp import (
     DEAD_END,
@@ -137,3 +142,22 @@ def test_cost_to_go_kernel_equals_numpy_reference():
     cost_to_go_terminal(nodes, cells, scale, 1e-6, got)
     ref = terminal_reward(PROBLEM.reward, nodes[:, None], cells[None], 0.1, 600.0)
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0.0)
+
+
+def test_expected_values_kernel_equals_the_dense_product():
+    # The sparse sum over a quantized chain's nonzeros against V @ Pᵀ, on a chain of
+    # scenario-4 dimensions (rows with one to three nonzeros) and on a dense
+    # random row-stochastic matrix; a level of no nodes gives no rows.
+    rng = np.random.default_rng(5)
+    motion = ConstantVelocity(dt=10.0, q=1e-11)
+    quant = quantize_process(np.array([100.0, 100.0, -0.01, 0.0]),
+                             np.diag([100.0, 100.0, 1e-4, 1e-4]), motion, 4, 32, 2000, rng=rng)
+    dense = rng.random((32, 32))
+    dense /= dense.sum(axis=1, keepdims=True)
+    for transition in (*quant.transitions, dense):
+        for nodes in (0, 1, 343):
+            V = rng.normal(size=(nodes, 32))
+            out = np.empty((nodes, 32))
+            expected_values(V, transition, out)
+            np.testing.assert_allclose(out, V @ transition.T, rtol=1e-13, atol=1e-13)
+    assert (quant.transitions[0] > 0).mean() < 0.2  # the chain really is sparse

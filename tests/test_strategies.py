@@ -144,6 +144,67 @@ def test_escape_takes_the_action_away_from_the_nearest_threat():
     assert abs(abs(problem.actions[a]) - np.deg2rad(60.0)) < 1e-12
 
 
+def _enumerated_viability(xy, course, problem, lookahead):
+    """Every sequence of ``lookahead + 1`` actions flown out with the numpy leg test
+    (a blocked prefix rules out its extensions)."""
+    from bearingsonly.models.observer import observer_step
+    from bearingsonly.threats import leg_feasible
+    from bearingsonly.units import wrap_angle
+
+    field = problem.reward.threats.keepouts()
+
+    def clear_legs(pos, crs, a):
+        crs = float(wrap_angle(crs + problem.actions[a]))
+        end = observer_step(pos, crs, problem.speed, problem.dt)
+        return bool(leg_feasible(pos, end, field)), end, crs
+
+    def continues(pos, crs, depth):
+        if depth == 0:
+            return True
+        for a in range(problem.actions.shape[0]):
+            ok, end, c = clear_legs(pos, crs, a)
+            if ok and continues(end, c, depth - 1):
+                return True
+        return False
+
+    A = problem.actions.shape[0]
+    viable, leg_ok = np.zeros(A, bool), np.zeros(A, bool)
+    for a in range(A):
+        ok, end, c = clear_legs(np.asarray(xy, float), course, a)
+        leg_ok[a] = ok
+        viable[a] = ok and continues(end, c, lookahead)
+    return viable, leg_ok
+
+
+def test_viability_search_equals_enumeration():
+    # The compiled depth-first search against every continuation flown out with the
+    # numpy leg test, in pockets of three large radii (ahead and both sides) deep
+    # enough that the lookahead's depth decides which first actions are viable.
+    from bearingsonly.planning.strategies import _viability
+
+    rng = np.random.default_rng(3)
+    deeper = tested = 0
+    while tested < 10:
+        R, half_width, ahead = 5.0, rng.uniform(0.8, 2.0), rng.uniform(0.6, 3.0)
+        threats = [
+            {"position_km": [ahead + R, float(rng.uniform(-0.5, 0.5))], "keepout_km": R},
+            {"position_km": [float(rng.uniform(-1, 2)), half_width + R], "keepout_km": R},
+            {"position_km": [float(rng.uniform(-1, 2)), -half_width - R], "keepout_km": R},
+        ]
+        try:
+            scenario = bo.parse_scenario({**BASE, "threats": threats})
+        except bo.ScenarioError:
+            continue  # the observer would start inside a radius
+        problem = planning_problem(scenario)
+        course = float(rng.uniform(-0.5, 0.5))
+        want = _enumerated_viability(np.zeros(2), course, problem, 3)
+        got = _viability(np.zeros(2), course, problem, 3)
+        assert (got[0] == want[0]).all() and (got[1] == want[1]).all()
+        deeper += int((_viability(np.zeros(2), course, problem, 2)[0] != want[0]).any())
+        tested += 1
+    assert deeper > 0  # some pocket is a dead end only three legs on
+
+
 def test_boxed_in_observer_has_no_feasible_action():
     # Three touching radii ahead and on both sides of an observer heading east at
     # their edge: every leg within ±60° enters one of them.

@@ -69,6 +69,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from bearingsonly.models.target import MotionModel
@@ -181,25 +182,68 @@ def _nearest(
     """Nearest grid point of every sample, batched over a leading axis.
 
     ``z (B, M, d)`` and ``grids (B, N, d)``, or one grid ``(N, d)`` shared by the
-    batch (a single matrix product then), -> labels ``(B, M)`` and squared
-    distances ``(B, M)``. The nearest point maximises ``z·g - |g|²/2`` (lowest
-    index on a tie), computed as one product of the augmented ``[z, 1]`` and
-    ``[g, -|g|²/2]``; the returned distance is recomputed from the difference to
-    avoid cancellation.
+    batch, -> labels ``(B, M)`` and squared distances ``(B, M)``. The nearest point
+    maximises ``z·g - |g|²/2`` (lowest index on a tie); the returned distance is
+    recomputed from the difference to avoid cancellation.
+    """
+    z = np.ascontiguousarray(z, dtype=np.float64)
+    grids = np.asarray(grids, dtype=np.float64)
+    if grids.ndim == 2:
+        grids = grids[None]
+    B, M, _ = z.shape
+    labels = np.empty((B, M), dtype=np.intp)
+    d2 = np.empty((B, M))
+    _nearest_kernel(z, np.ascontiguousarray(grids), labels, d2)
+    return labels, d2
+
+
+@njit(cache=True, nogil=True)
+def _nearest_kernel(
+    z: NDArray[np.float64],
+    grids: NDArray[np.float64],
+    labels: NDArray[np.intp],
+    d2: NDArray[np.float64],
+) -> None:
+    """Loop of :func:`_nearest`; ``grids (1 or B, N, d)`` (one grid shared when 1).
+
+    Compiled because the score matrix ``(B M, N)`` a matrix product would write is
+    the largest array of a plan's quantization, read once by ``argmax``; here each
+    sample's N scores live in registers (a third of the affine quantization's time
+    at M = 2000, N = 32).
     """
     B, M, d = z.shape
-    if grids.ndim == 3 and B == 1:
-        grids = grids[0]  # a single gemm is much faster than a stacked matmul
-    g_aug = np.concatenate([grids, -0.5 * np.sum(grids * grids, axis=-1, keepdims=True)], -1)
-    z_aug = np.concatenate([z, np.ones((B, M, 1))], axis=-1)
-    if grids.ndim == 2:
-        labels = (z_aug.reshape(B * M, d + 1) @ g_aug.T).argmax(axis=1).reshape(B, M)
-        nearest = grids.take(labels, axis=0).reshape(B, M, d)
-    else:
-        labels = np.matmul(z_aug, np.swapaxes(g_aug, 1, 2)).argmax(axis=2)
-        nearest = np.take_along_axis(grids, labels[..., None], axis=1)
-    diff = z - nearest
-    return labels, np.einsum("bmd,bmd->bm", diff, diff)
+    G, N = grids.shape[0], grids.shape[1]
+    # Grid transposed to (d, N) and the score vector over j: the loops over the N
+    # points are then contiguous and compile to SIMD.
+    gt = np.empty((G, d, N))
+    half = np.zeros((G, N))
+    for b in range(G):
+        for j in range(N):
+            for e in range(d):
+                gt[b, e, j] = grids[b, j, e]
+                half[b, j] += 0.5 * grids[b, j, e] * grids[b, j, e]
+    score = np.empty(N)
+    for b in range(B):
+        g = 0 if G == 1 else b
+        for m in range(M):
+            for j in range(N):
+                score[j] = -half[g, j]
+            for e in range(d):
+                ze = z[b, m, e]
+                for j in range(N):
+                    score[j] += ze * gt[g, e, j]
+            arg = 0
+            best = score[0]
+            for j in range(1, N):
+                if score[j] > best:
+                    best = score[j]
+                    arg = j
+            labels[b, m] = arg
+            acc = 0.0
+            for e in range(d):
+                diff = z[b, m, e] - grids[g, arg, e]
+                acc += diff * diff
+            d2[b, m] = acc
 
 
 def _clvq_passes(

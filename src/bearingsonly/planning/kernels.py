@@ -18,7 +18,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["closing_terminal", "cost_to_go_terminal", "fused_level", "information_rewards"]
+__all__ = [
+    "closing_terminal",
+    "cost_to_go_terminal",
+    "expected_values",
+    "fused_level",
+    "information_rewards",
+]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -130,6 +136,44 @@ def information_rewards(
                 x0, y0, vx, vy, cc * ca[a] - sc * sa[a], sc * ca[a] + cc * sa[a], k,
                 substeps, floor2, out[p, a],
             )
+
+
+@njit(cache=True, nogil=True)
+def expected_values(
+    V: NDArray[np.float64], transition: NDArray[np.float64], out: NDArray[np.float64]
+) -> None:
+    """``out[n, i] = Σ_j P_ij V[n, j]``, the expectation of (31), over the nonzeros of ``P``.
+
+    ``V (P', N)`` are the next level's values, ``transition (N, N)`` the chain's
+    ``P_ij``. Its rows are sparse — a target that moves a fraction of its
+    uncertainty per step reaches one to three cells of the next grid (about 5 % of
+    the matrix on scenario 4 at N = 32) — so summing over the nonzeros alone does a
+    twentieth of the dense product's work; at the paper planner's 35k nodes that
+    product was a fifth of the plan.
+    """
+    P, N = V.shape
+    nnz = 0
+    for i in range(N):
+        for j in range(N):
+            if transition[i, j] != 0.0:
+                nnz += 1
+    indptr = np.zeros(N + 1, dtype=np.int64)
+    cols = np.empty(nnz, dtype=np.int64)
+    data = np.empty(nnz)
+    k = 0
+    for i in range(N):
+        for j in range(N):
+            if transition[i, j] != 0.0:
+                cols[k] = j
+                data[k] = transition[i, j]
+                k += 1
+        indptr[i + 1] = k
+    for n in range(P):
+        for i in range(N):
+            acc = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                acc += data[k] * V[n, cols[k]]
+            out[n, i] = acc
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -45,6 +45,7 @@ from bearingsonly.planning.geodesic import DetourMap, detour_map
 from bearingsonly.planning.kernels import (
     closing_terminal,
     cost_to_go_terminal,
+    expected_values,
     fused_level,
     information_rewards,
 )
@@ -550,9 +551,10 @@ def backward_induction(
 
 def _expected(V: NDArray[np.float64], transition: NDArray[np.float64]) -> NDArray[np.float64]:
     """``Σ_j P_ij V(n', j)`` for every node ``n'`` of the next level, ``(P', N)``."""
-    expected = V @ transition.T
-    if expected.shape[0] == 0:  # every leg of the level above is infeasible
-        expected = np.full((1, V.shape[1]), DEAD_END)
+    if V.shape[0] == 0:  # every leg of the level above is infeasible
+        return np.full((1, V.shape[1]), DEAD_END)
+    expected = np.empty((V.shape[0], transition.shape[0]))
+    expected_values(np.ascontiguousarray(V), np.ascontiguousarray(transition), expected)
     return expected
 
 

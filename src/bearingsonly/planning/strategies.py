@@ -60,6 +60,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from bearingsonly.models.observer import observer_step
@@ -254,9 +255,9 @@ def _viability(
     point from which every turn of at most ±max_turn enters it. Requiring a clear
     continuation of ``lookahead`` steps (3 steps of ±60° turn the observer around)
     keeps every strategy out of such dead ends; it is a truncated viability test
-    over the ``A^lookahead`` continuations, vectorised, with continuations from
-    states closer than 0.1 km and 0.01 rad merged (a few hundred segment tests
-    per decision).
+    over the ``A^lookahead`` continuations, exact, searched depth first
+    (:func:`_viability_search`: it stops at the first clear continuation, so it
+    usually tests a few legs per action).
 
     ``extra = (centre, radius)`` adds one more disc to keep out of (the mission's
     stand-off around the estimate, :func:`allowed_actions`).
@@ -274,42 +275,90 @@ def _viability(
         )
     if field.n_threats == 0:
         return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
-    # Frontier of (first action, position, course) after each depth, kept only where
-    # every leg so far was clear.
-    first = np.arange(A)
-    pos = np.broadcast_to(np.asarray(observer_xy, dtype=float), (A, 2))
-    crs = np.full(A, float(course))
-    for depth in range(lookahead + 1):
-        if depth == 0:
-            new_crs = wrap_angle(crs + problem.actions)
-            new_first = first
-            start = pos
-        else:
-            new_crs = wrap_angle(crs[:, None] + problem.actions[None, :]).ravel()
-            new_first = np.repeat(first, A)
-            start = np.repeat(pos, A, axis=0)
-        ends = observer_step(start, new_crs, problem.speed, problem.dt)
-        clear = leg_feasible(start, ends, field)
-        first, pos, crs = new_first[clear], ends[clear], new_crs[clear]
-        if depth == 0:
-            leg_ok = np.zeros(A, dtype=bool)
-            leg_ok[first] = True
-        if first.size == 0:
-            break
-        # Keep one representative per (first action, lattice cell, course) so the
-        # frontier stays small: continuations from nearby states are alike.
-        # One int64 key (positions relative to the observer stay within ±50 km, so
-        # each 0.1 km index fits in 20 bits; courses in 0.01 rad within ±315).
-        ix = np.rint((pos[:, 0] - observer_xy[0]) * 10).astype(np.int64) + (1 << 19)
-        iy = np.rint((pos[:, 1] - observer_xy[1]) * 10).astype(np.int64) + (1 << 19)
-        ic = np.rint(crs * 100).astype(np.int64) + 1024
-        key = ((first.astype(np.int64) * (1 << 11) + ic) << 40) | (ix << 20) | iy
-        _, keep = np.unique(key, return_index=True)
-        keep.sort()
-        first, pos, crs = first[keep], pos[keep], crs[keep]
     viable = np.zeros(A, dtype=bool)
-    viable[np.unique(first)] = True
+    leg_ok = np.zeros(A, dtype=bool)
+    xy = np.asarray(observer_xy, dtype=float)
+    _viability_search(
+        float(xy[0]), float(xy[1]), float(course), np.asarray(problem.actions, dtype=float),
+        problem.speed * problem.dt, np.ascontiguousarray(field.centres, dtype=float),
+        np.asarray(field.keepout, dtype=float), lookahead, viable, leg_ok,
+    )
     return viable, leg_ok
+
+
+@njit(cache=True, nogil=True)
+def _leg_clear(
+    x0: float, y0: float, x1: float, y1: float,
+    centres: NDArray[np.float64], keepout: NDArray[np.float64],
+) -> bool:
+    """:func:`~bearingsonly.threats.leg_feasible` of one leg, with the same arithmetic."""
+    sx = x1 - x0
+    sy = y1 - y0
+    seg_len2 = sx * sx + sy * sy
+    for i in range(centres.shape[0]):
+        if keepout[i] <= 0.0:
+            continue
+        rx = centres[i, 0] - x0
+        ry = centres[i, 1] - y0
+        t = (rx * sx + ry * sy) / seg_len2 if seg_len2 > 0.0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        rx -= t * sx
+        ry -= t * sy
+        if np.sqrt(rx * rx + ry * ry) - keepout[i] < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _viability_search(
+    x: float, y: float, course: float, actions: NDArray[np.float64], step_km: float,
+    centres: NDArray[np.float64], keepout: NDArray[np.float64], lookahead: int,
+    viable: NDArray[np.bool_], leg_ok: NDArray[np.bool_],
+) -> None:
+    """Depth-first search of :func:`_viability`, stopping at the first clear continuation.
+
+    Exact over all ``A^lookahead`` continuations of every first action, yet it
+    usually tests a few legs per action: in the open the first continuation tried is
+    clear. It replaced a breadth-first frontier merged on a 0.1 km / 0.01 rad lattice
+    (an approximation, and a fifth of every strategy's time near threats).
+    """
+    A = actions.shape[0]
+    two_pi = 2.0 * np.pi
+    px = np.empty(lookahead + 1)
+    py = np.empty(lookahead + 1)
+    pc = np.empty(lookahead + 1)
+    idx = np.zeros(lookahead + 1, dtype=np.int64)
+    for a in range(A):
+        c = np.pi - np.mod(np.pi - (course + actions[a]), two_pi)  # units.wrap_angle
+        ex = x + step_km * np.cos(c)
+        ey = y + step_km * np.sin(c)
+        if not _leg_clear(x, y, ex, ey, centres, keepout):
+            continue
+        leg_ok[a] = True
+        if lookahead == 0:
+            viable[a] = True
+            continue
+        px[0], py[0], pc[0] = ex, ey, c
+        d = 0
+        idx[0] = 0
+        while d >= 0:
+            if idx[d] == A:  # every continuation from depth d is blocked: back up
+                d -= 1
+                if d >= 0:
+                    idx[d] += 1
+                continue
+            c = np.pi - np.mod(np.pi - (pc[d] + actions[idx[d]]), two_pi)
+            nx = px[d] + step_km * np.cos(c)
+            ny = py[d] + step_km * np.sin(c)
+            if not _leg_clear(px[d], py[d], nx, ny, centres, keepout):
+                idx[d] += 1
+            elif d == lookahead - 1:
+                viable[a] = True
+                break
+            else:
+                d += 1
+                px[d], py[d], pc[d] = nx, ny, c
+                idx[d] = 0
 
 
 def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[np.bool_]:
