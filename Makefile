@@ -21,7 +21,7 @@ run: $(STAMP)
 
 # The whole suite (what CI runs): lint, every test including the slow ones, doctests.
 test: $(STAMP) lint doctest
-	$(PYTEST) $(PARALLEL)
+	$(PYTEST) $(PARALLEL) --durations=20
 
 # Everything but the tests marked slow (closed-loop-heavy): under 3 minutes on 2 cores.
 test-fast: $(STAMP) lint doctest

@@ -10,6 +10,11 @@ the limit's), the closest range, the diverged runs, the median plan time and the
 planning time of a whole run. ``BENCH_STRATEGY_FROM=DIR`` reads the campaigns of an
 existing ``bearingsonly reproduce --out DIR`` instead of running them (the same
 summaries, no recomputation).
+
+A second table says which differences the runs can resolve: per scenario, ``mdp``
+against the best baseline (lowest final RMSE among the real strategies), the ratios of
+the final RMSE, the p95 final error and the median objective with 95 % paired
+bootstrap intervals (runs resampled together, 4,000 resamples, seed 0).
 """
 
 from __future__ import annotations
@@ -19,18 +24,52 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from bearingsonly.reproduce import SCENARIOS, STRATEGY_CASES
 from benchmarks import markdown_table
 
+#: The strategies mdp is held against (the real baselines).
+BASELINES = ("greedy", "dopt", "perpendicular", "random", "fixed")
+RESAMPLES = 4000
 
-def _summaries(root: Path | None, runs: int) -> dict[str, dict]:
+
+def _per_run(out: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Per (strategy × ckf) case: final errors ``(R,)`` or ``(T, R)`` and objectives ``(R,)``."""
+    from bearingsonly.montecarlo import load_results
+
+    with load_results(out) as ds:
+        strategies = [str(v) for v in ds["strategy"].values]
+        filters = [str(v) for v in ds["filter"].values]
+        truth = np.asarray(ds["truth"].isel(step=-1).values)  # (C, R, [T,] 4)
+        est = np.asarray(ds["estimate"].isel(step=-1).values)
+        info = np.asarray(ds["information"].values)[..., 1:]  # (C, R, [T,] K)
+        threat = np.asarray(ds["threat_cost"].values)[..., 1:]  # (C, R, K)
+        weights = (np.asarray(ds["target_weight"].values) if "target_weight" in ds
+                   else np.ones(1))
+    err = np.hypot(est[..., 0] - truth[..., 0], est[..., 1] - truth[..., 1])  # (C, R[, T])
+    if info.ndim == 4:  # several targets: (C, R, T, K), the weighted sum (23)
+        info = np.einsum("crtk,t->crk", info, weights)
+    objective = np.nansum(info - threat, axis=-1)
+    out_cases: dict[str, dict[str, np.ndarray]] = {}
+    for c, (s, f) in enumerate(zip(strategies, filters, strict=True)):
+        if f == "ckf":
+            e = err[c][None] if err.ndim == 2 else err[c].T  # (T, R), T = 1 for one target
+            out_cases[s] = {"error": e, "objective": objective[c]}
+    return out_cases
+
+
+def _summaries(root: Path | None, runs: int) -> tuple[dict[str, dict], dict[str, dict]]:
     out: dict[str, dict] = {}
+    per_run: dict[str, dict] = {}
     if root is not None:
         for name in SCENARIOS:
             path = root / name / "summary.json"
             if path.is_file():
                 out[name] = json.loads(path.read_text())
-        return out
+                if (root / name / "results.nc").is_file():
+                    per_run[name] = _per_run(root / name)
+        return out, per_run
     from bearingsonly.montecarlo import run_campaign
     from bearingsonly.scenarios import resolve_scenario
 
@@ -39,7 +78,46 @@ def _summaries(root: Path | None, runs: int) -> dict[str, dict]:
             result = run_campaign(resolve_scenario(name), runs=runs, seed=0,
                                   cases=STRATEGY_CASES, workers=2, out=Path(tmp) / name)
             out[name] = result.summary
-    return out
+            per_run[name] = _per_run(Path(tmp) / name)
+    return out, per_run
+
+
+def _rmse(e: np.ndarray) -> np.ndarray:
+    """Final RMSE over the runs (last axis) of ``e (T, ..., R)``; the worst target's."""
+    return np.sqrt(np.mean(e * e, axis=-1)).max(axis=0)
+
+
+def _p95(e: np.ndarray) -> np.ndarray:
+    """p95 final error over the runs of ``e (T, ..., R)``; the worst target's."""
+    return np.percentile(e, 95, axis=-1).max(axis=0)
+
+
+def comparison_rows(per_run: dict[str, dict]) -> list[list[str]]:
+    """mdp against the best baseline per scenario, with paired bootstrap intervals."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for name, cases in per_run.items():
+        if "mdp" not in cases:
+            continue
+        base = [b for b in BASELINES if b in cases]
+        best = min(base, key=lambda b: float(_rmse(cases[b]["error"])))
+        m, b = cases["mdp"], cases[best]
+        R = m["objective"].shape[-1]
+        idx = rng.integers(0, R, (RESAMPLES, R))
+        cells = [name, best]
+        for stat in (_rmse, _p95):
+            em, eb = m["error"], b["error"]
+            point = float(stat(em) / stat(eb))
+            ratios = stat(em[..., idx]) / stat(eb[..., idx])  # resamples on the second-last axis
+            lo, hi = np.percentile(ratios, [2.5, 97.5])
+            cells.append(f"{point:.3f} ({lo:.2f}–{hi:.2f})")
+        om, ob = m["objective"], b["objective"]
+        point = float(np.median(om) / np.median(ob))
+        ratios = np.median(om[idx], axis=-1) / np.median(ob[idx], axis=-1)
+        lo, hi = np.percentile(ratios, [2.5, 97.5])
+        cells.append(f"{point:.3f} ({lo:.2f}–{hi:.2f})")
+        rows.append(cells)
+    return rows
 
 
 def _f(x: object, spec: str = ".3g") -> str:
@@ -49,7 +127,7 @@ def _f(x: object, spec: str = ".3g") -> str:
 def main() -> str:
     src = os.environ.get("BENCH_STRATEGY_FROM")
     runs = int(os.environ.get("BENCH_STRATEGY_RUNS", "100"))
-    summaries = _summaries(Path(src) if src else None, runs)
+    summaries, per_run = _summaries(Path(src) if src else None, runs)
     rows = []
     for name, s in summaries.items():
         for c in s["cases"]:
@@ -77,4 +155,12 @@ def main() -> str:
          ", ".join(f"{name} {s['runs']}" for name, s in summaries.items()))
     head = (f"Runs per case: {n}; seed 0, paired (every case of a run sees the same draws). "
             + (f"Read from `{src}`." if src else "Campaigns run by this benchmark."))
-    return head + "\n\n" + table + "\n"
+    compare = markdown_table(
+        ["scenario", "best baseline", "final RMSE mdp / baseline", "p95 mdp / baseline",
+         "objective median mdp / baseline"],
+        comparison_rows(per_run),
+    )
+    note = ("mdp against the best baseline (lowest final RMSE), ratio and 95 % paired "
+            f"bootstrap interval ({RESAMPLES} resamples of the runs, the same runs for both): "
+            "an interval that contains 1 is a difference these runs cannot resolve.")
+    return head + "\n\n" + table + "\n" + note + "\n\n" + compare + "\n"
