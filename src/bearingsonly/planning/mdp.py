@@ -60,6 +60,7 @@ from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
 from bearingsonly.rewards.information import RANGE_FLOOR_KM, RewardModel, leg_threat_cost
 from bearingsonly.threats import ThreatField
+from bearingsonly.units import wrap_angle
 
 __all__ = [
     "DEAD_END",
@@ -277,7 +278,7 @@ def approach_cone(
             continue
         los = np.arctan2(rel[inside, 1], rel[inside, 0])
         course = level.course[inside, None] + problem.actions[None, :]
-        blocked = np.abs(np.angle(np.exp(1j * (course - los[:, None])))) < half
+        blocked = np.abs(wrap_angle(course - los[:, None])) < half
         children = level.children.copy()
         children[inside] = np.where(blocked, -1, children[inside])
         out.append(Level(level.position, level.course, children))
