@@ -68,6 +68,7 @@ samples = 500
 lattice_km = 0.5
 lattice_deg = 2.0
 cone_deg = 20.0
+cone_km = [2.0, 10.0]
 
 [mission]
 goal_km = [100.0, -2.0]
@@ -141,7 +142,7 @@ def test_full_file_every_value_read(tmp_path):
     assert (p.horizon_s, p.terminal, p.replan_every_s, p.grid_points, p.samples) == (
         150.0, "none", 30.0, 16, 500,
     )
-    assert (p.lattice_km, p.lattice_deg, p.cone_deg) == (0.5, 2.0, 20.0)
+    assert (p.lattice_km, p.lattice_deg, p.cone_deg, p.cone_km) == (0.5, 2.0, 20.0, (2.0, 10.0))
     assert len(s.threats) == 2
     assert (s.threats[0].position_km, s.threats[0].keepout_km, s.threats[0].d_lim_km) == (
         (40.0, 30.0), 3.0, None,
@@ -222,10 +223,11 @@ def test_minimal_file_gets_design_defaults(tmp_path):
     assert (p.preset, p.horizon_s, p.terminal, p.replan_every_s, p.grid_points,
             p.samples) == ("default", 40.0, "closing", 10.0, 32, 2000)
     assert (p.lattice_km, p.lattice_deg) == (0.0, 1.0)
-    # Cone 15° (the paper preset's 30° cost the MDP 6-13 % of its objective on 30
-    # paired short approaches; none at all let 1 run in 30 diverge).
+    # Cone 15° within 3-6 km of the estimate (docs/design.rst, "approach cone": the
+    # paper preset's 30° cost the MDP 12-19 % of its objective on 30 paired short
+    # approaches, no cone let a run diverge there, 3-20 km cost 3.3 % on scenario 1).
     assert (p.cone_deg, p.cone_km, p.limit_floor_km, p.limit_width) == (
-        15.0, (3.0, 20.0), 1.0, 8)
+        15.0, (3.0, 6.0), 1.0, 8)
     assert s.threats == ()
 
 
@@ -234,6 +236,7 @@ def test_planner_presets():
     paper = parse_scenario({**minimal_dict(), "planner": {"preset": "paper"}}).planner
     assert (paper.horizon_s, paper.replan_every_s, paper.terminal, paper.lattice_km) == (
         120.0, 120.0, "cost_to_go", 0.75)
+    assert (paper.cone_deg, paper.cone_km) == (30.0, (3.0, 20.0))
     mixed = parse_scenario({**minimal_dict(), "planner": {"preset": "paper",
                                                           "terminal": "closing"}}).planner
     assert (mixed.horizon_s, mixed.terminal) == (120.0, "closing")

@@ -313,11 +313,15 @@ PAIRED_THREATS = [{"position_km": [10.0, 6.0], "keepout_km": 2.0},
 @pytest.mark.slow
 @pytest.mark.parametrize("threats", [False, True], ids=["open", "threats"])
 def test_mdp_is_not_worse_than_greedy(threats, tmp_path):
-    # 30 paired runs (same draws for both). Measured when set (simulate seeds 0-29):
-    # objective median mdp 5.72e3 / greedy 5.37e3 (open), 5.69e3 / 5.34e3 (threats);
-    # final RMSE mdp 0.0070 / greedy 0.0070 km (open), 0.0064 / 0.0083 km (threats).
-    # "Not worse": the objective median at least greedy's, the RMSE within 5 % (the
-    # paired standard error of the RMSE ratio over 30 runs is ~5 %).
+    # 30 paired runs (same draws for both), default planner (15° cone within 3-6 km).
+    # Measured (seeds 0-29): objective median mdp 5.75e3 / greedy 5.23e3 (open),
+    # 5.82e3 / 5.26e3 (threats); final RMSE mdp 0.0073 / greedy 0.0077 km (open),
+    # 0.0075 km / greedy 29.4 km (threats: one greedy run pursued a wrong range and
+    # ended 161 km off). "Not worse": the objective median at least greedy's, the RMSE
+    # within 5 % (the paired standard error of the RMSE ratio over 30 runs is ~5 %).
+    # The largest final error, 0.014 / 0.016 km, stays below 0.03 km: without the
+    # cone one run behind the threats ended 0.051 km off (the pursuit failure,
+    # docs/design.rst, "approach cone").
     from bearingsonly.montecarlo import run_campaign
 
     data = {**PAIRED, "name": "paired_threats", "threats": PAIRED_THREATS} if threats else PAIRED
@@ -328,3 +332,4 @@ def test_mdp_is_not_worse_than_greedy(threats, tmp_path):
     assert mdp["objective_median"] >= greedy["objective_median"]
     assert mdp["final_rmse_km"] <= 1.05 * greedy["final_rmse_km"]
     assert mdp["diverged_runs"] == 0
+    assert mdp["final_error_max_km"] <= 0.03

@@ -95,7 +95,20 @@ def _kind(annotation: Any, metadata: list[Any]) -> tuple[str, list[str]]:
     return text, cons
 
 
-def _default(field: FieldInfo) -> str:
+def _literal(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "``[" + ", ".join(f"{v!r}" for v in value) + "]``" if value else "``[]``"
+    if isinstance(value, str):
+        return f'``"{value}"``'
+    return f"``{value!r}``"
+
+
+def _default(field: FieldInfo, preset_key: str | None = None) -> str:
+    if preset_key is not None and preset_key in config.PLANNER_PRESETS["default"]:
+        # A preset key: the value the default preset gives, and the paper preset's.
+        return (_literal(config.PLANNER_PRESETS["default"][preset_key]) + " (paper preset: "
+                + _literal(config.PLANNER_PRESETS["paper"].get(preset_key, field.default))
+                + ")")
     if field.is_required():
         return "**required**"
     if field.default_factory is not None:
@@ -105,11 +118,7 @@ def _default(field: FieldInfo) -> str:
         return "(see description)"
     if value is PydanticUndefined:
         return "—"
-    if isinstance(value, tuple):
-        return "``[" + ", ".join(f"{v!r}" for v in value) + "]``" if value else "``[]``"
-    if isinstance(value, str):
-        return f'``"{value}"``'
-    return f"``{value!r}``"
+    return _literal(value)
 
 
 def _cell(text: str) -> str:
@@ -124,7 +133,8 @@ def rows(model: type[BaseModel], prefix: str) -> list[tuple[str, ...]]:
         kind, cons = _kind(field.annotation, list(field.metadata))
         key = f"{prefix}.{name}" if prefix else name
         key = key.replace("threats.", "threats[i].")
-        out.append((f"``{key}``", kind, unit(name), _default(field),
+        preset_key = name if model is config.PlannerConfig else None
+        out.append((f"``{key}``", kind, unit(name), _default(field, preset_key),
                     ", ".join(cons) or "—", _cell(field.description)))
     return out
 

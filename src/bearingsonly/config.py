@@ -88,7 +88,8 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
                                       #   (default v dt / (2 sin(max_turn / 2)): 1 km)
     cone_deg = 15.0                   # 0 <= . < 90: approach cone of the MDP (0 = none;
                                       #   paper preset: 30)
-    cone_km = [3.0, 20.0]             # ranges from the estimate where the cone applies
+    cone_km = [3.0, 6.0]              # ranges from the estimate where the cone applies
+                                      #   (paper preset: [3, 20])
     limit_floor_km = 1.0              # > 0: closest bearing range of the planning limit
     limit_width = 8                   # >= 0: beam width of the planning limit (0 = none)
 
@@ -495,7 +496,8 @@ DEFAULT_HORIZON_STEPS = 4
 #: terminal value) and the paper's ("paper": T = 120 s re-planned every 120 s, the
 #: cost-to-go terminal value, a 0.75 km merging lattice). Keys given explicitly win.
 PLANNER_PRESETS: dict[str, dict[str, Any]] = {
-    "default": {"terminal": "closing", "lattice_km": 0.0, "cone_deg": 15.0},
+    "default": {"terminal": "closing", "lattice_km": 0.0, "cone_deg": 15.0,
+                "cone_km": (3.0, 6.0)},
     "paper": {"horizon_s": 120.0, "replan_every_s": 120.0, "terminal": "cost_to_go",
               "lattice_km": 0.75, "cone_deg": 30.0},
 }
@@ -507,10 +509,11 @@ class PlannerConfig(BaseModel):
     model_config = _MODEL_CONFIG
 
     preset: Literal["default", "paper"] = "default"
-    """Defaults of ``horizon_s``, ``replan_every_s``, ``terminal`` and ``lattice_km``:
-    ``"default"`` (4 steps, every step, ``"closing"``, 0: the measured best planner) or
-    ``"paper"`` (120 s, 120 s, ``"cost_to_go"``, 0.75 km: the paper's). Keys given
-    explicitly win.
+    """Defaults of ``horizon_s``, ``replan_every_s``, ``terminal``, ``lattice_km``,
+    ``cone_deg`` and ``cone_km``: ``"default"`` (4 steps, every step, ``"closing"``, 0,
+    15° within 3–6 km: the measured best planner) or ``"paper"`` (120 s, 120 s,
+    ``"cost_to_go"``, 0.75 km, 30° within 3–20 km: the paper's, with the product's
+    cone). Keys given explicitly win.
     """
     horizon_s: _Positive = 40.0
     """Planning horizon T; a whole number of steps, may exceed ``duration_s``; default
