@@ -183,6 +183,29 @@ def test_mdp_tree_prunes_the_legs_that_lose_the_goal():
     assert all((a.children == b.children).all() for a, b in zip(same, levels, strict=True))
 
 
+def test_mdp_keeps_the_goal_at_the_root_not_in_the_tree():
+    # The goal test of test_mdp_tree_prunes_the_legs_that_lose_the_goal (only the
+    # straight leg keeps it): plan() leaves the tree as without a goal (decision in
+    # docs/design.rst, "Final waypoint"), the alternative goal_in_tree prunes it; the
+    # root's actions are masked by allowed_actions either way.
+    from bearingsonly.planning.mdp import plan
+
+    p = dataclasses.replace(_problem(goal_km=[10.0, 0.0], arrive_by_s=120.3, radius_km=1.0),
+                            horizon=2)
+    mean, cov = np.array([0.0, 30.0]), np.eye(2) * 1e-2
+
+    def tree(problem):
+        return plan(mean, cov, np.zeros(2), 0.0, problem, remaining_s=0.0,
+                    rng=np.random.default_rng(0)).levels
+
+    free = tree(dataclasses.replace(p, mission=None))
+    kept = tree(p)
+    assert all((a.children == b.children).all() for a, b in zip(kept, free, strict=True))
+    pruned = tree(dataclasses.replace(p, goal_in_tree=True))
+    assert (pruned[0].children[0] >= 0).sum() == 1
+    assert allowed_actions(_ctx(), p).sum() == 1
+
+
 # --------------------------------------------------------------------------- strategies
 
 #: 30 steps; a 1.5 km keep-out disc on the line to a static target 15 km away; the

@@ -131,6 +131,11 @@ class PlanningProblem:
     mission : Mission, optional
         The scenario's final waypoint and stand-off (:mod:`.mission`); ``None``
         for none.
+    goal_in_tree : bool
+        Whether the tree, besides the root, drops the legs that lose the goal
+        (:func:`mission_prune`); off by default (docs/design.rst, "Final waypoint": the
+        measured alternative). The root's actions keep the goal either way
+        (:func:`bearingsonly.planning.strategies.allowed_actions`).
     """
 
     motion: MotionModel
@@ -154,6 +159,7 @@ class PlanningProblem:
     target_motions: tuple[MotionModel, ...] = ()
     sigma_rad: float = float(np.deg2rad(0.5))
     mission: Mission | None = None
+    goal_in_tree: bool = False
 
     def for_target(self, index: int) -> PlanningProblem:
         """The problem of target ``index`` (its own filter model); ``self`` with one."""
@@ -739,8 +745,14 @@ def plan(
     )
     mean_path = _mean_path(quant)
     levels = approach_cone(levels, mean_path, problem)
+    # The goal is kept at the root (the strategy's mask), not in the tree: the closing
+    # terminal value credits an orbit the deadline does not leave, so a tree that must
+    # keep the goal at every level parks its leaves on the edge of the set it can still
+    # leave from, H legs ahead, and the observer leaves the target early
+    # (docs/design.rst, "Final waypoint").
     levels = mission_prune(levels, mean_path, problem, start_s=start_s,
-                           goal_reached=goal_reached, standoff_km=standoff)
+                           goal_reached=goal_reached or not problem.goal_in_tree,
+                           standoff_km=standoff)
     t2 = time.perf_counter()
     term = terminal_values(levels[-1], quant.grids[-1], problem, remaining_s, detour)
     values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
