@@ -45,6 +45,7 @@ from bearingsonly.planning.geodesic import DetourMap, detour_map
 from bearingsonly.planning.kernels import (
     closing_terminal,
     cost_to_go_terminal,
+    expected_values,
     fused_level,
     information_rewards,
 )
@@ -59,6 +60,7 @@ from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
 from bearingsonly.rewards.information import RANGE_FLOOR_KM, RewardModel, leg_threat_cost
 from bearingsonly.threats import ThreatField
+from bearingsonly.units import wrap_angle
 
 __all__ = [
     "DEAD_END",
@@ -282,7 +284,7 @@ def approach_cone(
             continue
         los = np.arctan2(rel[inside, 1], rel[inside, 0])
         course = level.course[inside, None] + problem.actions[None, :]
-        blocked = np.abs(np.angle(np.exp(1j * (course - los[:, None])))) < half
+        blocked = np.abs(wrap_angle(course - los[:, None])) < half
         children = level.children.copy()
         children[inside] = np.where(blocked, -1, children[inside])
         out.append(Level(level.position, level.course, children))
@@ -556,9 +558,10 @@ def backward_induction(
 
 def _expected(V: NDArray[np.float64], transition: NDArray[np.float64]) -> NDArray[np.float64]:
     """``Σ_j P_ij V(n', j)`` for every node ``n'`` of the next level, ``(P', N)``."""
-    expected = V @ transition.T
-    if expected.shape[0] == 0:  # every leg of the level above is infeasible
-        expected = np.full((1, V.shape[1]), DEAD_END)
+    if V.shape[0] == 0:  # every leg of the level above is infeasible
+        return np.full((1, V.shape[1]), DEAD_END)
+    expected = np.empty((V.shape[0], transition.shape[0]))
+    expected_values(np.ascontiguousarray(V), np.ascontiguousarray(transition), expected)
     return expected
 
 
