@@ -186,12 +186,18 @@ def mission_prune(
 ) -> list[Level]:
     """Mark infeasible the legs that lose the goal or break the stand-off.
 
-    Decision (docs/design.rst, "Final waypoint"): the MDP meets the deadline as a
-    hard constraint, as it meets the keep-out radii: a leg is pruned when the
-    goal is no longer reachable from its end (:func:`.mission.reachable`) or when
-    its end comes within ``standoff_km`` of the predicted estimate
-    ``mean_path[t + 1]``. Nodes whose every leg is pruned take the dead-end
-    value, so the tree steers away from them.
+    A leg is pruned when its end comes within ``standoff_km`` of the predicted
+    estimate ``mean_path[t + 1]`` or, unless ``goal_reached``, when the goal is no
+    longer reachable from its end (:func:`.mission.reachable`). Nodes whose every leg
+    is pruned take the dead-end value, so the tree steers away from them.
+
+    Decision (docs/design.rst, "Final waypoint"): :func:`plan` asks only for the
+    stand-off by default and leaves the goal to the root's mask
+    (:attr:`PlanningProblem.goal_in_tree`): with the goal in the tree, the closing
+    terminal value, which credits an orbit the deadline does not leave, parked the
+    leaves on the edge of the reachable set and the observer left the target early
+    (100 paired runs of ``scenario4_goal``: objective median 505 against 607 at the
+    root only, RMS final PCRLB 0.0472 against 0.0448 km).
 
     Parameters
     ----------
@@ -203,7 +209,8 @@ def mission_prune(
     start_s : float
         Mission time of the root (s).
     goal_reached : bool
-        The goal was reached already: only the stand-off prunes.
+        The goal was reached already (or is not to be tested): only the stand-off
+        prunes.
     standoff_km : float
         The planners' stand-off from the estimate (:func:`.mission.standoff_radius`).
 
