@@ -133,6 +133,11 @@ class PlanningProblem:
     mission : Mission, optional
         The scenario's final waypoint and stand-off (:mod:`.mission`); ``None``
         for none.
+    goal_in_tree : bool
+        Whether the tree, besides the root, drops the legs that lose the goal
+        (:func:`mission_prune`); off by default (docs/design.rst, "Final waypoint": the
+        measured alternative). The root's actions keep the goal either way
+        (:func:`bearingsonly.planning.strategies.allowed_actions`).
     """
 
     motion: MotionModel
@@ -156,6 +161,7 @@ class PlanningProblem:
     target_motions: tuple[MotionModel, ...] = ()
     sigma_rad: float = float(np.deg2rad(0.5))
     mission: Mission | None = None
+    goal_in_tree: bool = False
 
     def for_target(self, index: int) -> PlanningProblem:
         """The problem of target ``index`` (its own filter model); ``self`` with one."""
@@ -180,12 +186,18 @@ def mission_prune(
 ) -> list[Level]:
     """Mark infeasible the legs that lose the goal or break the stand-off.
 
-    Decision (docs/design.rst, "Final waypoint"): the MDP meets the deadline as a
-    hard constraint, as it meets the keep-out radii: a leg is pruned when the
-    goal is no longer reachable from its end (:func:`.mission.reachable`) or when
-    its end comes within ``standoff_km`` of the predicted estimate
-    ``mean_path[t + 1]``. Nodes whose every leg is pruned take the dead-end
-    value, so the tree steers away from them.
+    A leg is pruned when its end comes within ``standoff_km`` of the predicted
+    estimate ``mean_path[t + 1]`` or, unless ``goal_reached``, when the goal is no
+    longer reachable from its end (:func:`.mission.reachable`). Nodes whose every leg
+    is pruned take the dead-end value, so the tree steers away from them.
+
+    Decision (docs/design.rst, "Final waypoint"): :func:`plan` asks only for the
+    stand-off by default and leaves the goal to the root's mask
+    (:attr:`PlanningProblem.goal_in_tree`): with the goal in the tree, the closing
+    terminal value, which credits an orbit the deadline does not leave, parked the
+    leaves on the edge of the reachable set and the observer left the target early
+    (100 paired runs of ``scenario4_goal``: objective median 505 against 607 at the
+    root only, RMS final PCRLB 0.0472 against 0.0448 km).
 
     Parameters
     ----------
@@ -197,7 +209,8 @@ def mission_prune(
     start_s : float
         Mission time of the root (s).
     goal_reached : bool
-        The goal was reached already: only the stand-off prunes.
+        The goal was reached already (or is not to be tested): only the stand-off
+        prunes.
     standoff_km : float
         The planners' stand-off from the estimate (:func:`.mission.standoff_radius`).
 
@@ -742,8 +755,14 @@ def plan(
     )
     mean_path = _mean_path(quant)
     levels = approach_cone(levels, mean_path, problem)
+    # The goal is kept at the root (the strategy's mask), not in the tree: the closing
+    # terminal value credits an orbit the deadline does not leave, so a tree that must
+    # keep the goal at every level parks its leaves on the edge of the set it can still
+    # leave from, H legs ahead, and the observer leaves the target early
+    # (docs/design.rst, "Final waypoint").
     levels = mission_prune(levels, mean_path, problem, start_s=start_s,
-                           goal_reached=goal_reached, standoff_km=standoff)
+                           goal_reached=goal_reached or not problem.goal_in_tree,
+                           standoff_km=standoff)
     t2 = time.perf_counter()
     term = terminal_values(levels[-1], quant.grids[-1], problem, remaining_s, detour)
     values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
