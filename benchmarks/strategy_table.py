@@ -9,7 +9,8 @@ final error, the median objective (23), the planning efficiency (final PCRLB ove
 the limit's), the closest range, the diverged runs, the median plan time and the
 planning time of a whole run. ``BENCH_STRATEGY_FROM=DIR`` reads the campaigns of an
 existing ``bearingsonly reproduce --out DIR`` instead of running them (the same
-summaries, no recomputation).
+summaries, no recomputation); ``BENCH_STRATEGY_NOTE`` adds a sentence on their
+provenance to the table's head.
 
 A second table says which differences the runs can resolve: per scenario, ``mdp``
 against the best baseline (lowest final RMSE among the real strategies), the ratios of
@@ -154,7 +155,9 @@ def main() -> str:
     n = (str(counts[0]) if len(counts) == 1 else
          ", ".join(f"{name} {s['runs']}" for name, s in summaries.items()))
     head = (f"Runs per case: {n}; seed 0, paired (every case of a run sees the same draws). "
-            + (f"Read from `{src}`." if src else "Campaigns run by this benchmark."))
+            + (f"Read from `{src}`." if src else "Campaigns run by this benchmark.")
+            + (" " + os.environ["BENCH_STRATEGY_NOTE"] if os.environ.get("BENCH_STRATEGY_NOTE")
+               else ""))
     compare = markdown_table(
         ["scenario", "best baseline", "final RMSE mdp / baseline", "p95 mdp / baseline",
          "objective median mdp / baseline"],
