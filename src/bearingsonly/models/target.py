@@ -17,6 +17,11 @@ from numpy.typing import NDArray
 __all__ = ["ConstantVelocity", "MotionModel", "StaticTarget"]
 
 
+def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a.setflags(write=False)
+    return a
+
+
 class MotionModel(Protocol):
     """What filters, bounds and the quantizer need from a target model."""
 
@@ -56,18 +61,20 @@ class ConstantVelocity:
     def ndim(self) -> int:
         return 4
 
-    @property
+    # F and Q are cached (read-only): the planners ask for them on every plan, and
+    # building them anew was a tenth of a greedy decision.
+    @cached_property
     def F(self) -> NDArray[np.float64]:
         F = np.eye(4)
         F[0, 2] = F[1, 3] = self.dt
-        return F
+        return _readonly(F)
 
-    @property
+    @cached_property
     def Q(self) -> NDArray[np.float64]:
         dt, I2 = self.dt, np.eye(2)
-        return self.q * np.block(
+        return _readonly(self.q * np.block(
             [[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]]
-        )
+        ))
 
     @cached_property
     def noise_factor(self) -> NDArray[np.float64]:
