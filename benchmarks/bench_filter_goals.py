@@ -1,9 +1,7 @@
-"""The filter issue's accuracy goals, measured on full Monte Carlo campaigns.
+"""The filter issue's accuracy goals on the literature's filter benchmarks.
 
-* Scenario 4 with the MDP planner, 100 runs (seed 0), one case per filter (each
-  filter drives its own planner): final position RMSE over the PCRLB, and the
-  run-averaged NEES over the last 10 min against its 95 % χ² band. The planner is
-  the paper's (``[planner] preset = "paper"``), the one of the issue's baseline.
+(Scenario 4 with the MDP planner is :mod:`benchmarks.bench_filter_scenario4`.)
+
 * The two literature scenarios (``ristic2004``, ``ristic2004_far``) flown by the
   ``scripted`` strategy, 1,000 runs (seed 0): RMSE over the PCRLB at every step
   after the maneuver, over the first 500 runs and over all 1,000, and the diverged
@@ -18,26 +16,18 @@
   once more with ``REF_PARTICLES`` particles: if that RMSE is where the
   10,000-particle filter's is, the gap to the bound is the bound's, not the
   filter's.
-
-Scenario 4 runs through :func:`bearingsonly.montecarlo.run_campaign` (the product's
-path: the numbers ``bearingsonly run`` gives) with ``WORKERS`` local processes into a
-temporary directory; ``SCENARIO4_RUNS`` is what fitted in the session (load ~10).
 """
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from bearingsonly.bounds import pcrlb, position_bound
-from bearingsonly.config import PLANNER_PRESETS
 from bearingsonly.filters import make_filter
-from bearingsonly.metrics import nees_band
 from bearingsonly.models import observer_step
-from bearingsonly.montecarlo import load_results, run_campaign, run_seed
+from bearingsonly.montecarlo import run_seed
 from bearingsonly.planning.scripted import scripted_course
 from bearingsonly.scenarios import resolve_scenario
 from bearingsonly.simulation import world_draws
@@ -46,89 +36,15 @@ from benchmarks import markdown_table
 
 __all__ = ["main"]
 
-WORKERS = 2
-SCENARIO4_RUNS = 20
-SCENARIO4_FILTERS = ("ckf", "gsckf", "pf")
 LIT_RUNS = 1000
 LIT_GOAL_RUNS = 500
 LIT_FILTERS = ("ckf", "ekf", "gsckf", "pf")
 LIT_SCENARIOS = ("ristic2004", "ristic2004_far")
-# The planner of the issue's measurement (scenario 4, mdp x ckf at 1.45 x the PCRLB):
-# the paper's (T = 120 s, re-planned every 120 s). The planning limit is a reference
-# for the planners, not needed here (and a beam search per run).
-SCENARIO4_OVERRIDES: dict[str, object] = {
-    "planner.preset": "paper",
-    # The file's preset put its keys in explicitly; the paper's must replace them.
-    **{f"planner.{k}": v for k, v in PLANNER_PRESETS["paper"].items()},
-    "planner.limit_width": 0,
-}
-GOAL_SCENARIO4 = 1.1
 GOAL_LIT = 1.3
 # A check that the particle filter's gap to the bound is not a particle shortage:
 # the first REF_RUNS runs again, batched, with REF_PARTICLES particles.
 REF_RUNS = 200
 REF_PARTICLES = 50_000
-
-
-def _campaign(name: str, strategy: str, filters: tuple[str, ...], runs: int, root: Path,
-              overrides: dict[str, object] | None = None):
-    scenario = resolve_scenario(name)
-    if overrides:
-        scenario = scenario.with_overrides(overrides)
-    start = time.perf_counter()
-    # resume: a finished campaign already in ``root`` (same scenario, seed and cases)
-    # is reused as it is.
-    run_campaign(scenario, runs=runs, seed=0, cases=[(strategy, f) for f in filters],
-                 workers=WORKERS, out=root / name, resume=True)
-    wall = time.perf_counter() - start
-    with load_results(root / name) as ds:
-        data = {k: np.asarray(ds[k].values) for k in
-                ("truth", "estimate", "pcrlb_run", "nees", "time_s", "bearings", "observer")}
-    return scenario, data, wall
-
-
-def _rmse_ratio(data: dict[str, np.ndarray], runs: int) -> tuple[np.ndarray, np.ndarray]:
-    """RMSE (case, step) over the first ``runs`` runs and its ratio to the RMS PCRLB."""
-    d = data["estimate"][:, :runs, :, :2] - data["truth"][:, :runs, :, :2]
-    rmse = np.sqrt(np.mean(np.sum(d * d, axis=-1), axis=1))
-    bound = np.sqrt(np.mean(data["pcrlb_run"][:, :runs] ** 2, axis=1))
-    return rmse, rmse / bound
-
-
-def _scenario4(root: Path) -> str:
-    _, data, wall = _campaign("scenario4", "mdp", SCENARIO4_FILTERS, SCENARIO4_RUNS,
-                              root, SCENARIO4_OVERRIDES)
-    rmse, ratio = _rmse_ratio(data, SCENARIO4_RUNS)
-    bound = rmse / ratio
-    last = data["time_s"] >= data["time_s"][-1] - 600.0
-    lo, hi = nees_band(SCENARIO4_RUNS, 4)
-    rows = []
-    for c, f in enumerate(SCENARIO4_FILTERS):
-        nees = np.mean(data["nees"][c], axis=0)[last]
-        inside = np.mean((nees > lo) & (nees < hi))
-        rows.append([
-            f"mdp × {f}", f"{rmse[c, -1]:.4f}", f"{bound[c, -1]:.4f}",
-            f"**{ratio[c, -1]:.2f}**", f"{np.mean(nees):.2f}",
-            f"{nees.min():.2f} – {nees.max():.2f}", f"{100 * inside:.0f} %",
-        ])
-    best = int(np.argmin(ratio[:, -1]))
-    verdict = "met" if ratio[best, -1] <= GOAL_SCENARIO4 else "NOT met"
-    head = ["case", "final RMSE (km)", "final PCRLB (km)", "RMSE / PCRLB",
-            "NEES, last 10 min (mean)", "(range over steps)", "steps inside the band"]
-    return "\n".join([
-        f"## Scenario 4, MDP (planner preset \"paper\", as when the goal was set), "
-        f"{SCENARIO4_RUNS} runs (seed 0)",
-        "",
-        markdown_table(head, rows),
-        "",
-        f"95 % χ² band of the run-averaged NEES ({SCENARIO4_RUNS} runs, n = 4): "
-        f"[{lo:.2f}, {hi:.2f}]. Goal: final RMSE / PCRLB ≤ {GOAL_SCENARIO4} with the best "
-        f"filter ({SCENARIO4_FILTERS[best]}: {ratio[best, -1]:.2f}, {verdict}) and its NEES "
-        "inside the band over the last 10 min. Each filter drives its own MDP planner, so "
-        f"each case has its own observer paths and bound. Campaign wall time {wall:.0f} s "
-        f"({WORKERS} workers).",
-        "",
-    ])
 
 
 def _literature_data(name: str, runs: int) -> tuple[object, dict[str, np.ndarray]]:
@@ -245,16 +161,9 @@ def _literature(name: str) -> str:
     ])
 
 
-def main(root: Path | None = None) -> str:
-    """The report; ``root`` holds (or receives) the scenario-4 campaign (default: a
-    temporary directory)."""
-    if root is not None:
-        parts = [*(_literature(n) for n in LIT_SCENARIOS), _scenario4(Path(root))]
-        return "\n".join(parts)
-    with tempfile.TemporaryDirectory(prefix="bearingsonly-goals-") as tmp:
-        root = Path(tmp)
-        parts = [*(_literature(n) for n in LIT_SCENARIOS), _scenario4(root)]
-    return "\n".join(parts)
+def main() -> str:
+    """The report: both literature scenarios."""
+    return "\n".join(_literature(n) for n in LIT_SCENARIOS)
 
 
 if __name__ == "__main__":

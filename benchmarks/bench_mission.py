@@ -53,6 +53,10 @@ def _campaign(scenario, cases, runs, out: Path, tag: str) -> tuple[dict, float, 
     t0 = time.perf_counter()
     result = run_campaign(scenario, runs=runs, seed=SEED, cases=cases, out=out / tag,
                           resume=(out / tag).exists())
+    if result.reused:
+        # A campaign resumed from an earlier one (e.g. a reproduction's): the wall time
+        # here is only the part this invocation computed.
+        load += f"; {result.reused} of its runs reused from `{out / tag}`"
     return result.summary, time.perf_counter() - t0, load
 
 

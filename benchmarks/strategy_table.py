@@ -16,6 +16,11 @@ A second table says which differences the runs can resolve: per scenario, ``mdp`
 against the best baseline (lowest final RMSE among the real strategies), the ratios of
 the final RMSE, the p95 final error and the median objective with 95 % paired
 bootstrap intervals (runs resampled together, 4,000 resamples, seed 0).
+
+A third, when an ε sweep is at hand (``BENCH_SWEEP_FROM=DIR``, the ``out`` of
+:func:`bearingsonly.reproduce.epsilon_sweep`; by default the ``sweep/`` of
+``BENCH_STRATEGY_FROM``), gives mdp's and greedy's exposure and final RMSE at every ε
+and judges the goal that mdp's curve lies below greedy's (:func:`below_curve`).
 """
 
 from __future__ import annotations
@@ -121,6 +126,55 @@ def comparison_rows(per_run: dict[str, dict]) -> list[list[str]]:
     return rows
 
 
+def below_curve(point: tuple[float, float], curve: list[tuple[float, float]]) -> bool:
+    """Whether ``(exposure, rmse)`` lies on or below the piecewise-linear ``curve``.
+
+    ``curve`` is the other strategy's ``(exposure, rmse)`` points; beyond its
+    exposure range it continues flat from its end points, so a point of lower
+    exposure than all of them must also be at most as high as the least-exposed one.
+    """
+    xs, ys = zip(*sorted(curve), strict=True)
+    return point[1] <= float(np.interp(point[0], xs, ys))
+
+
+def sweep_section(root: Path) -> str:
+    """The accuracy/exposure trade-off of :func:`bearingsonly.reproduce.epsilon_sweep`.
+
+    Per ε: the mean exposure ``∫V dτ`` (threat cost / ε) and the final RMSE of mdp and
+    greedy; whether mdp dominates greedy at that ε (both lower or equal); and whether
+    mdp's point lies on or below greedy's curve (:func:`below_curve`).
+    """
+    points: dict[str, list[tuple[float, float, float]]] = {}
+    runs = set()
+    for d in sorted(root.glob("eps_*"), key=lambda d: float(d.name.removeprefix("eps_"))):
+        summary = json.loads((d / "summary.json").read_text())
+        runs.add(summary["runs"])
+        eps = float(d.name.removeprefix("eps_"))
+        for c in summary["cases"]:
+            points.setdefault(c["strategy"], []).append(
+                (eps, (c["threat_cost"] or 0.0) / eps, c["final_rmse_km"]))
+    if not {"mdp", "greedy"} <= set(points):
+        return ""
+    greedy = {e: (x, y) for e, x, y in points["greedy"]}
+    curve = list(greedy.values())
+    rows, below_all = [], True
+    for eps, x, y in points["mdp"]:
+        gx, gy = greedy[eps]
+        below = below_curve((x, y), curve)
+        below_all &= below
+        rows.append([f"{eps:g}", f"{x:.3g}", f"{y:.4f}", f"{gx:.3g}", f"{gy:.4f}",
+                     "yes" if x <= gx and y <= gy else "no", "yes" if below else "no"])
+    table = markdown_table(
+        ["ε", "mdp exposure ∫V dτ", "mdp final RMSE km", "greedy exposure", "greedy final RMSE km",
+         "mdp dominates", "mdp on or below greedy's curve"], rows)
+    n = ", ".join(str(r) for r in sorted(runs))
+    return (f"### Accuracy against threat exposure as ε sweeps (scenario 4, {n} runs per point, "
+            f"read from `{root}`)\n\n" + table + "\n"
+            + f"Goal 'mdp's curve lies below greedy's': **{'met' if below_all else 'NOT met'}** "
+            "(every mdp point on or below greedy's piecewise-linear curve of final RMSE "
+            "against exposure).\n")
+
+
 def _f(x: object, spec: str = ".3g") -> str:
     return "-" if x is None else format(x, spec)
 
@@ -166,4 +220,7 @@ def main() -> str:
     note = ("mdp against the best baseline (lowest final RMSE), ratio and 95 % paired "
             f"bootstrap interval ({RESAMPLES} resamples of the runs, the same runs for both): "
             "an interval that contains 1 is a difference these runs cannot resolve.")
-    return head + "\n\n" + table + "\n" + note + "\n\n" + compare + "\n"
+    sweep = os.environ.get("BENCH_SWEEP_FROM") or (str(Path(src) / "sweep") if src else "")
+    tradeoff = sweep_section(Path(sweep)) if sweep and Path(sweep).is_dir() else ""
+    return (head + "\n\n" + table + "\n" + note + "\n\n" + compare
+            + ("\n" + tradeoff if tradeoff else ""))

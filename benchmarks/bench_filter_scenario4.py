@@ -1,0 +1,91 @@
+"""The filter issue's goal on scenario 4: the filters at the bound under the MDP planner.
+
+Scenario 4 as ``make run`` flies it (the built-in file: the default planner, a 4-step
+exact tree re-planned every step with the closing terminal value), ``mdp`` with each
+filter of :data:`FILTERS` as one case (each filter drives its own planner, so each case
+has its own observer paths and bound), ``RUNS`` runs (seed 0), through
+:func:`bearingsonly.montecarlo.run_campaign` (the numbers ``bearingsonly run`` gives):
+
+* the final position RMSE over the RMS final PCRLB (goal ≤ 1.1 with the best filter);
+* the run-averaged NEES at every step of the last 10 min against its two-sided 95 %
+  χ² band (:func:`bearingsonly.metrics.nees_band`; goal: inside it). A pointwise 95 %
+  band is left, by construction, at about one step in twenty by a consistent filter.
+
+The planning limit is off (``[planner] limit_width = 0``): it is a reference for the
+planners, and a beam search per run. ``BENCH_FILTER_S4_RUNS`` (default 100) and
+``BENCH_FILTER_S4_OUT`` (keep the campaign there) are for a quicker look.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bearingsonly.metrics import nees_band
+from bearingsonly.montecarlo import load_results, run_campaign
+from bearingsonly.scenarios import resolve_scenario
+from benchmarks import markdown_table
+
+__all__ = ["main"]
+
+WORKERS = 2
+FILTERS = ("ckf", "gsckf", "pf")
+GOAL = 1.1
+
+
+def _measure(root: Path, runs: int) -> str:
+    scenario = resolve_scenario("scenario4").with_overrides({"planner.limit_width": 0})
+    start = time.perf_counter()
+    run_campaign(scenario, runs=runs, seed=0, cases=[("mdp", f) for f in FILTERS],
+                 workers=WORKERS, out=root, resume=True)
+    wall = time.perf_counter() - start
+    with load_results(root) as ds:
+        data = {k: np.asarray(ds[k].values) for k in
+                ("truth", "estimate", "pcrlb_run", "nees", "time_s")}
+    d = data["estimate"][..., :2] - data["truth"][..., :2]  # (case, run, step, 2)
+    rmse = np.sqrt(np.mean(np.sum(d * d, axis=-1), axis=1))
+    bound = np.sqrt(np.mean(data["pcrlb_run"] ** 2, axis=1))
+    ratio = rmse[:, -1] / bound[:, -1]
+    last = data["time_s"] >= data["time_s"][-1] - 600.0
+    lo, hi = nees_band(runs, 4)
+    rows, inside_all = [], []
+    for c, f in enumerate(FILTERS):
+        nees = np.mean(data["nees"][c], axis=0)[last]
+        inside = float(np.mean((nees > lo) & (nees < hi)))
+        inside_all.append(inside)
+        rows.append([
+            f"mdp × {f}", f"{rmse[c, -1]:.4f}", f"{bound[c, -1]:.4f}", f"**{ratio[c]:.2f}**",
+            f"{np.mean(nees):.2f}", f"{nees.min():.2f} – {nees.max():.2f}",
+            f"{100 * inside:.0f} %",
+        ])
+    best = int(np.argmin(ratio))
+    met = ratio[best] <= GOAL and inside_all[best] == 1.0
+    head = ["case", "final RMSE (km)", "final PCRLB (km)", "RMSE / PCRLB",
+            "NEES, last 10 min (mean)", "(range over steps)", "steps inside the band"]
+    return "\n".join([
+        f"## Scenario 4, MDP (the built-in's default planner), {runs} runs (seed 0)",
+        "",
+        markdown_table(head, rows),
+        "",
+        f"95 % χ² band of the run-averaged NEES ({runs} runs, n = 4): [{lo:.2f}, {hi:.2f}]. "
+        f"Goal: final RMSE / PCRLB ≤ {GOAL} with the best filter and its NEES inside the "
+        f"band over the last 10 min: best {FILTERS[best]} at {ratio[best]:.2f}, "
+        f"{100 * inside_all[best]:.0f} % of those steps inside: "
+        f"**{'met' if met else 'NOT met'}**. Campaign wall time {wall:.0f} s "
+        f"({WORKERS} workers).",
+        "",
+    ])
+
+
+def main() -> str:
+    """Run (or resume) the campaign and return the markdown body."""
+    runs = int(os.environ.get("BENCH_FILTER_S4_RUNS", "100"))
+    keep = os.environ.get("BENCH_FILTER_S4_OUT")
+    if keep:
+        return _measure(Path(keep), runs)
+    with tempfile.TemporaryDirectory(prefix="bearingsonly-s4-") as tmp:
+        return _measure(Path(tmp) / "scenario4", runs)
