@@ -62,7 +62,11 @@ def _measure(root: Path, runs: int) -> str:
             f"{np.mean(nees):.2f}", f"{nees.min():.2f} – {nees.max():.2f}",
             f"{100 * inside:.0f} %",
         ])
-    best = int(np.argmin(ratio))
+    # The filter judged: among those within the RMSE goal, the one whose NEES stays
+    # inside the band at the most steps (the lowest ratio if none is within it).
+    within = [c for c in range(len(FILTERS)) if ratio[c] <= GOAL]
+    best = (max(within, key=lambda c: (inside_all[c], -ratio[c])) if within
+            else int(np.argmin(ratio)))
     met = ratio[best] <= GOAL and inside_all[best] == 1.0
     head = ["case", "final RMSE (km)", "final PCRLB (km)", "RMSE / PCRLB",
             "NEES, last 10 min (mean)", "(range over steps)", "steps inside the band"]
@@ -73,7 +77,7 @@ def _measure(root: Path, runs: int) -> str:
         "",
         f"95 % χ² band of the run-averaged NEES ({runs} runs, n = 4): [{lo:.2f}, {hi:.2f}]. "
         f"Goal: final RMSE / PCRLB ≤ {GOAL} with the best filter and its NEES inside the "
-        f"band over the last 10 min: best {FILTERS[best]} at {ratio[best]:.2f}, "
+        f"band over the last 10 min: the nearest is {FILTERS[best]} at {ratio[best]:.2f}, "
         f"{100 * inside_all[best]:.0f} % of those steps inside: "
         f"**{'met' if met else 'NOT met'}**. Campaign wall time {wall:.0f} s "
         f"({WORKERS} workers).",

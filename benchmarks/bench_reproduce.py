@@ -1,15 +1,19 @@
 """Wall time of ``bearingsonly reproduce --runs 100``, with the share of every stage.
 
-Runs :func:`bearingsonly.reproduce.reproduce` exactly as the command line does (all seven
-scenarios, scenario 4 with its five cases, the campaign engine's default workers = every
-CPU this process may use) into a temporary directory, then reads the stage timings it
+Runs :func:`bearingsonly.reproduce.reproduce` exactly as the command line does (every
+built-in of :data:`~bearingsonly.reproduce.SCENARIOS` with its cases, the three-target
+sum campaign and the ε sweep, the campaign engine's default workers = every CPU this
+process may use) into a temporary directory, then reads the stage timings it
 recorded (``timings.json``). The goal of the issue is at most 10 minutes on this 2-core
 machine.
 
 Environment (for a quicker look, not for the recorded result; the report states the
 values used): ``BENCH_REPRODUCE_RUNS`` (default 100), ``BENCH_REPRODUCE_SCENARIOS``
-(comma-separated names, default all seven) and ``BENCH_REPRODUCE_OUT`` (keep the output
-there instead of a temporary directory that is removed afterwards).
+(comma-separated names, default all of them) and ``BENCH_REPRODUCE_OUT`` (keep the output
+there instead of a temporary directory that is removed afterwards),
+``BENCH_REPRODUCE_FROM`` (render the ``timings.json`` of a reproduction kept earlier
+instead of running one). Then, in this process, the cost per run of every case and of
+each scenario's planning limit (:func:`case_costs`): where the time goes.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -29,11 +34,53 @@ __all__ = ["main"]
 GOAL_S = 600.0
 
 
+#: Warm runs per case of the cost table (after one warm-up run that compiles).
+COST_RUNS = 3
+
+
+def case_costs(runs: int = COST_RUNS) -> list[list[str]]:
+    """Seconds of one core per run of every case of the reproduction, and of the limit.
+
+    Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`) and
+    every case (:func:`bearingsonly.simulation.simulate`) on the first ``runs`` seeds
+    of the reproduction, in this process (one core), after a warm-up run; the mean per
+    run. The three-target sum campaign and the ε sweep fly the same planners.
+    """
+    from bearingsonly.montecarlo import run_seed
+    from bearingsonly.scenarios import resolve_scenario
+    from bearingsonly.simulation import run_limit, simulate, target_world_draws
+
+    rows = []
+    for name in SCENARIOS:
+        scenario = resolve_scenario(name)
+        warm = run_seed(0, runs)
+        run_limit(scenario, target_world_draws(scenario, warm))
+        t0 = time.perf_counter()
+        limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, r)))
+                  for r in range(runs)]
+        costs = {"limit": (time.perf_counter() - t0) / runs}
+        for strategy, filt in cases_for(name):
+            simulate(scenario, strategy, filt, warm, limit=limits[0])
+            t0 = time.perf_counter()
+            for r in range(runs):
+                simulate(scenario, strategy, filt, run_seed(0, r), limit=limits[r])
+            costs[f"{strategy} × {filt}"] = (time.perf_counter() - t0) / runs
+        total = sum(costs.values())
+        rows.append([name, f"{total:.2f}", *(f"{k} {v:.2f}" for k, v in
+                                            sorted(costs.items(), key=lambda kv: -kv[1])[:4])])
+    return rows
+
+
 def main() -> str:
-    """Run the reproduction once; return the markdown body of the report."""
+    """Run the reproduction once (or read one); return the markdown body of the report."""
     runs = int(os.environ.get("BENCH_REPRODUCE_RUNS", "100"))
     names = os.environ.get("BENCH_REPRODUCE_SCENARIOS")
     scenarios = tuple(names.split(",")) if names else SCENARIOS
+    done = os.environ.get("BENCH_REPRODUCE_FROM")
+    if done:
+        timings = json.loads((Path(done) / "timings.json").read_text(encoding="utf-8"))
+        return (f"Read from `{done}/timings.json` (a reproduction run by this benchmark "
+                "earlier, not re-run).\n\n" + render(timings) + _cost_section())
     keep = os.environ.get("BENCH_REPRODUCE_OUT")
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="bench_reproduce_"))
     try:
@@ -42,7 +89,22 @@ def main() -> str:
     finally:
         if not keep:
             shutil.rmtree(out, ignore_errors=True)
-    return render(timings)
+    return render(timings) + _cost_section()
+
+
+def _cost_section() -> str:
+    rows = case_costs()
+    return "\n".join([
+        "",
+        "## Where the time goes",
+        "",
+        f"Seconds of one core per run (mean of {COST_RUNS} warm runs, this process alone), "
+        "the scenario's total (the planning limit and every case) and its four largest "
+        "parts:",
+        "",
+        markdown_table(["scenario", "total s / run", "1st", "2nd", "3rd", "4th"], rows),
+        "",
+    ])
 
 
 def render(timings: dict) -> str:

@@ -169,7 +169,7 @@ def sweep_section(root: Path) -> str:
          "mdp dominates", "mdp on or below greedy's curve"], rows)
     n = ", ".join(str(r) for r in sorted(runs))
     return (f"### Accuracy against threat exposure as ε sweeps (scenario 4, {n} runs per point, "
-            f"read from `{root}`)\n\n" + table + "\n"
+            f"read from `{root}`)\n\n" + table + "\n\n"
             + f"Goal 'mdp's curve lies below greedy's': **{'met' if below_all else 'NOT met'}** "
             "(every mdp point on or below greedy's piecewise-linear curve of final RMSE "
             "against exposure).\n")
@@ -222,5 +222,5 @@ def main() -> str:
             "an interval that contains 1 is a difference these runs cannot resolve.")
     sweep = os.environ.get("BENCH_SWEEP_FROM") or (str(Path(src) / "sweep") if src else "")
     tradeoff = sweep_section(Path(sweep)) if sweep and Path(sweep).is_dir() else ""
-    return (head + "\n\n" + table + "\n" + note + "\n\n" + compare
+    return (head + "\n\n" + table + "\n\n" + note + "\n\n" + compare + "\n"
             + ("\n" + tradeoff if tradeoff else ""))
