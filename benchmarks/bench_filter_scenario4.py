@@ -40,9 +40,11 @@ GOAL = 1.1
 def _measure(root: Path, runs: int) -> str:
     scenario = resolve_scenario("scenario4").with_overrides({"planner.limit_width": 0})
     start = time.perf_counter()
-    run_campaign(scenario, runs=runs, seed=0, cases=[("mdp", f) for f in FILTERS],
-                 workers=WORKERS, out=root, resume=True)
+    result = run_campaign(scenario, runs=runs, seed=0, cases=[("mdp", f) for f in FILTERS],
+                          workers=WORKERS, out=root, resume=True)
     wall = time.perf_counter() - start
+    reused = (f"; {result.reused} runs reused from `{root}`, computed earlier"
+              if result.reused else "")
     with load_results(root) as ds:
         data = {k: np.asarray(ds[k].values) for k in
                 ("truth", "estimate", "pcrlb_run", "nees", "time_s")}
@@ -80,7 +82,7 @@ def _measure(root: Path, runs: int) -> str:
         f"band over the last 10 min: the nearest is {FILTERS[best]} at {ratio[best]:.2f}, "
         f"{100 * inside_all[best]:.0f} % of those steps inside: "
         f"**{'met' if met else 'NOT met'}**. Campaign wall time {wall:.0f} s "
-        f"({WORKERS} workers).",
+        f"({WORKERS} workers{reused}).",
         "",
     ])
 
