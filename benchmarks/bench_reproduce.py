@@ -38,19 +38,23 @@ GOAL_S = 600.0
 COST_RUNS = 3
 
 
-def case_costs(runs: int = COST_RUNS) -> list[list[str]]:
+def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]]:
     """Seconds of one core per run of every case of the reproduction, and of the limit.
 
     Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`) and
     every case (:func:`bearingsonly.simulation.simulate`) on the first ``runs`` seeds
     of the reproduction, in this process (one core), after a warm-up run; the mean per
     run. The three-target sum campaign and the ε sweep fly the same planners.
+
+    Returns the table's rows and the seconds per run summed over the scenarios by
+    kind: ``"mdp"`` (every mdp case), ``"limit"``, ``"greedy"`` and ``"other"``.
     """
     from bearingsonly.montecarlo import run_seed
     from bearingsonly.scenarios import resolve_scenario
     from bearingsonly.simulation import run_limit, simulate, target_world_draws
 
     rows = []
+    kinds = {"mdp": 0.0, "limit": 0.0, "greedy": 0.0, "other": 0.0}
     for name in SCENARIOS:
         scenario = resolve_scenario(name)
         warm = run_seed(0, runs)
@@ -66,9 +70,12 @@ def case_costs(runs: int = COST_RUNS) -> list[list[str]]:
                 simulate(scenario, strategy, filt, run_seed(0, r), limit=limits[r])
             costs[f"{strategy} × {filt}"] = (time.perf_counter() - t0) / runs
         total = sum(costs.values())
+        for key, value in costs.items():
+            kind = key.split(" ")[0]
+            kinds[kind if kind in kinds else "other"] += value
         rows.append([name, f"{total:.2f}", *(f"{k} {v:.2f}" for k, v in
                                             sorted(costs.items(), key=lambda kv: -kv[1])[:4])])
-    return rows
+    return rows, kinds
 
 
 def main() -> str:
@@ -93,7 +100,11 @@ def main() -> str:
 
 
 def _cost_section() -> str:
-    rows = case_costs()
+    rows, kinds = case_costs()
+    total = sum(kinds.values())
+    cpus = len(os.sched_getaffinity(0))
+    budget = GOAL_S * cpus / 100
+    shares = ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in kinds.items())
     return "\n".join([
         "",
         "## Where the time goes",
@@ -103,6 +114,16 @@ def _cost_section() -> str:
         "parts:",
         "",
         markdown_table(["scenario", "total s / run", "1st", "2nd", "3rd", "4th"], rows),
+        "",
+        f"Summed over the scenarios: {total:.1f} s of one core per run ({shares}); the "
+        "three-target sum campaign and the ε sweep add their mdp and greedy cases. The "
+        f"goal leaves {budget:.1f} s per run ({GOAL_S:.0f} s × {cpus} cores / 100 runs). "
+        "The MDP re-plans at every step (180 plans in a 30-min run) and every run "
+        "computes its planning limit (a beam search of widths 8, 4, 2 and 1 with "
+        "rollouts). A default decision is a few milliseconds of about 1,700 Python calls on "
+        "small arrays (profiled), so the lever that could close the gap is planning a "
+        "case's runs in lockstep, batched across runs (a rewrite of the simulation loop), "
+        "more than faster kernels.",
         "",
     ])
 
