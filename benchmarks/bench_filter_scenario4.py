@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bearingsonly.metrics import nees_band
+from bearingsonly.metrics import nees_band, position_rmse, rms_bound
 from bearingsonly.montecarlo import load_results, run_campaign
 from bearingsonly.scenarios import resolve_scenario
 from benchmarks import markdown_table
@@ -48,9 +48,8 @@ def _measure(root: Path, runs: int) -> str:
     with load_results(root) as ds:
         data = {k: np.asarray(ds[k].values) for k in
                 ("truth", "estimate", "pcrlb_run", "nees", "time_s")}
-    d = data["estimate"][..., :2] - data["truth"][..., :2]  # (case, run, step, 2)
-    rmse = np.sqrt(np.mean(np.sum(d * d, axis=-1), axis=1))
-    bound = np.sqrt(np.mean(data["pcrlb_run"] ** 2, axis=1))
+    rmse = position_rmse(data["truth"], data["estimate"], axis=1)  # (case, step)
+    bound = rms_bound(data["pcrlb_run"], axis=1)
     ratio = rmse[:, -1] / bound[:, -1]
     last = data["time_s"] >= data["time_s"][-1] - 600.0
     lo, hi = nees_band(runs, 4)

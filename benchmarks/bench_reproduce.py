@@ -80,14 +80,14 @@ def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]
 
 def main() -> str:
     """Run the reproduction once (or read one); return the markdown body of the report."""
-    runs = int(os.environ.get("BENCH_REPRODUCE_RUNS", "100"))
-    names = os.environ.get("BENCH_REPRODUCE_SCENARIOS")
-    scenarios = tuple(names.split(",")) if names else SCENARIOS
     done = os.environ.get("BENCH_REPRODUCE_FROM")
     if done:
         timings = json.loads((Path(done) / "timings.json").read_text(encoding="utf-8"))
         return (f"Read from `{done}/timings.json` (a reproduction run by this benchmark "
-                "earlier, not re-run).\n\n" + render(timings) + _cost_section())
+                "earlier, not re-run).\n\n" + render(timings) + _cost_section(timings["runs"]))
+    runs = int(os.environ.get("BENCH_REPRODUCE_RUNS", "100"))
+    names = os.environ.get("BENCH_REPRODUCE_SCENARIOS")
+    scenarios = tuple(names.split(",")) if names else SCENARIOS
     keep = os.environ.get("BENCH_REPRODUCE_OUT")
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="bench_reproduce_"))
     try:
@@ -96,14 +96,15 @@ def main() -> str:
     finally:
         if not keep:
             shutil.rmtree(out, ignore_errors=True)
-    return render(timings) + _cost_section()
+    return render(timings) + _cost_section(runs)
 
 
-def _cost_section() -> str:
+def _cost_section(runs: int) -> str:
+    """Markdown of :func:`case_costs`, against the goal's budget per run of ``runs``."""
     rows, kinds = case_costs()
     total = sum(kinds.values())
     cpus = len(os.sched_getaffinity(0))
-    budget = GOAL_S * cpus / 100
+    budget = GOAL_S * cpus / runs
     shares = ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in kinds.items())
     return "\n".join([
         "",
@@ -117,7 +118,7 @@ def _cost_section() -> str:
         "",
         f"Summed over the scenarios: {total:.1f} s of one core per run ({shares}); the "
         "three-target sum campaign and the ε sweep add their mdp and greedy cases. The "
-        f"goal leaves {budget:.1f} s per run ({GOAL_S:.0f} s × {cpus} cores / 100 runs). "
+        f"goal leaves {budget:.1f} s per run ({GOAL_S:.0f} s × {cpus} cores / {runs} runs). "
         "The MDP re-plans at every step (180 plans in a 30-min run) and every run "
         "computes its planning limit (a beam search of widths 8, 4, 2 and 1 with "
         "rollouts). A default decision is a few milliseconds of about 1,700 Python calls on "

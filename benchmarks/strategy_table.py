@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bearingsonly.reproduce import SCENARIOS, STRATEGY_CASES
+from bearingsonly.reproduce import SCENARIOS, STRATEGY_CASES, tradeoff_point
 from benchmarks import markdown_table
 
 #: The strategies mdp is held against (the real baselines).
@@ -151,8 +151,7 @@ def sweep_section(root: Path) -> str:
         runs.add(summary["runs"])
         eps = float(d.name.removeprefix("eps_"))
         for c in summary["cases"]:
-            points.setdefault(c["strategy"], []).append(
-                (eps, (c["threat_cost"] or 0.0) / eps, c["final_rmse_km"]))
+            points.setdefault(c["strategy"], []).append(tradeoff_point(c, eps))
     if not {"mdp", "greedy"} <= set(points):
         return ""
     greedy = {e: (x, y) for e, x, y in points["greedy"]}

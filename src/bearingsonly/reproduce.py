@@ -61,6 +61,7 @@ __all__ = [
     "cases_for",
     "epsilon_sweep",
     "reproduce",
+    "tradeoff_point",
 ]
 
 #: The paper's seven scenarios and, beyond the paper, three targets among threats and
@@ -144,9 +145,17 @@ def epsilon_sweep(
             workers=workers, out=Path(out) / f"eps_{eps:g}", resume=resume,
         )
         for case in result.summary["cases"]:
-            exposure = (case["threat_cost"] or 0.0) / eps
-            points[case["strategy"]].append((eps, exposure, case["final_rmse_km"]))
+            points[case["strategy"]].append(tradeoff_point(case, eps))
     return points
+
+
+def tradeoff_point(case: dict[str, Any], eps: float) -> tuple[float, float, float]:
+    """``(ε, exposure, final RMSE)`` of one ``summary.json`` case of a sweep campaign.
+
+    The exposure ``∫ V dτ`` is the case's mean threat cost over ε (km⁻¹ s; 0 when the
+    case met no threat).
+    """
+    return eps, (case["threat_cost"] or 0.0) / eps, case["final_rmse_km"]
 
 
 def reproduce(

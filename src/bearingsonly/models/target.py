@@ -17,11 +17,6 @@ from numpy.typing import NDArray
 __all__ = ["ConstantVelocity", "MotionModel", "StaticTarget"]
 
 
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a.setflags(write=False)
-    return a
-
-
 class MotionModel(Protocol):
     """What filters, bounds and the quantizer need from a target model."""
 
@@ -67,14 +62,15 @@ class ConstantVelocity:
     def F(self) -> NDArray[np.float64]:
         F = np.eye(4)
         F[0, 2] = F[1, 3] = self.dt
-        return _readonly(F)
+        F.setflags(write=False)
+        return F
 
     @cached_property
     def Q(self) -> NDArray[np.float64]:
         dt, I2 = self.dt, np.eye(2)
-        return _readonly(self.q * np.block(
-            [[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]]
-        ))
+        Q = self.q * np.block([[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]])
+        Q.setflags(write=False)
+        return Q
 
     @cached_property
     def noise_factor(self) -> NDArray[np.float64]:
