@@ -101,7 +101,10 @@ def main() -> str:
 
 def _cost_section(runs: int) -> str:
     """Markdown of :func:`case_costs`, against the goal's budget per run of ``runs``."""
+    from bearingsonly.scenarios import resolve_scenario
+
     rows, kinds = case_costs()
+    width = resolve_scenario(SCENARIOS[0]).planner.limit_width
     total = sum(kinds.values())
     cpus = len(os.sched_getaffinity(0))
     budget = GOAL_S * cpus / runs
@@ -120,11 +123,15 @@ def _cost_section(runs: int) -> str:
         "three-target sum campaign and the ε sweep add their mdp and greedy cases. The "
         f"goal leaves {budget:.1f} s per run ({GOAL_S:.0f} s × {cpus} cores / {runs} runs). "
         "The MDP re-plans at every step (180 plans in a 30-min run) and every run "
-        "computes its planning limit (a beam search of widths 8, 4, 2 and 1 with "
-        "rollouts). A default decision is a few milliseconds of about 1,700 Python calls on "
-        "small arrays (profiled), so the lever that could close the gap is planning a "
-        "case's runs in lockstep, batched across runs (a rewrite of the simulation loop), "
-        "more than faster kernels.",
+        f"computes its planning limit (a beam search of width {width} with "
+        "rollouts, and the narrower beams of its ladder). Profiled on scenario 4, about "
+        "60 % of an MDP run is compiled kernels and random draws and 40 % Python calls on "
+        "small arrays, so planning a case's runs in lockstep, batched across runs, would "
+        "remove at most the second part. The measured levers that would close more of the "
+        "gap change the planner (40 paired runs): re-planning every 2 steps halves the "
+        "MDP's cost but lowered its objective 1.8 % on scenario 4 and 0.5 % on scenario 1; "
+        "1,000 quantization samples instead of 2,000 lowered it 0.3 % on scenario 1. "
+        "Neither is taken, since the objective is what the MDP is held to.",
         "",
     ])
 

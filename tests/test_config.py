@@ -227,7 +227,7 @@ def test_minimal_file_gets_design_defaults(tmp_path):
     # paper preset's 30° cost the MDP 12-19 % of its objective on 30 paired short
     # approaches, no cone let a run diverge there, 3-20 km cost 3.3 % on scenario 1).
     assert (p.cone_deg, p.cone_km, p.limit_floor_km, p.limit_width) == (
-        15.0, (3.0, 6.0), 1.0, 8)
+        15.0, (3.0, 6.0), 1.0, 4)
     assert s.threats == ()
 
 

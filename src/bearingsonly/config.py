@@ -91,7 +91,7 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
     cone_km = [3.0, 6.0]              # ranges from the estimate where the cone applies
                                       #   (paper preset: [3, 20])
     limit_floor_km = 1.0              # > 0: closest bearing range of the planning limit
-    limit_width = 8                   # >= 0: beam width of the planning limit (0 = none)
+    limit_width = 4                   # >= 0: beam width of the planning limit (0 = none)
 
     [[threats]]                       # zero or more
     position_km = [40.0, 30.0]        # required
@@ -554,7 +554,7 @@ class PlannerConfig(BaseModel):
     """``[near, far]`` ranges (km) from the estimate between which the approach cone applies."""
     limit_floor_km: _Positive = 1.0
     """Closest range (km) of any bearing on the planning limit's trajectory."""
-    limit_width: Annotated[int, Field(strict=True, ge=0)] = 8
+    limit_width: Annotated[int, Field(strict=True, ge=0)] = 4
     """Beam width of the planning limit's search (0: no limit is computed)."""
 
     @model_validator(mode="before")

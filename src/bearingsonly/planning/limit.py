@@ -63,7 +63,7 @@ from bearingsonly.units import wrap_angle
 __all__ = ["DEFAULT_WIDTH", "Limit", "planning_limit", "planning_limit_targets"]
 
 #: Default beam width.
-DEFAULT_WIDTH = 8
+DEFAULT_WIDTH = 4
 
 #: Rollouts switch from line-of-sight-offset pursuit to bound-greedy steps this many
 #: legs beyond the floor.
