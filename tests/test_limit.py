@@ -121,3 +121,25 @@ def test_bad_limit_parameters_are_refused():
         _limit(scenario, world, floor_km=0.0)
     with pytest.raises(ValueError, match="width"):
         _limit(scenario, world, width=0)
+
+
+def test_a_static_target_with_the_gaussian_prior_shares_one_limit_across_runs():
+    # The limit depends on a run only through its truth and its bound's prior: with a
+    # static target and P0 both are the same in every run, so a campaign computes it
+    # once (montecarlo.runs) and must record exactly what each run's own search gives.
+    from bearingsonly.montecarlo import run_one, run_seed
+    from bearingsonly.simulation import limit_shared_by_runs, target_world_draws
+
+    spec = {**STATIC, "duration_s": 200.0, "planner": {**STATIC["planner"], "limit_width": 2}}
+    static = bo.parse_scenario(spec)
+    assert limit_shared_by_runs(static)
+    for run in (0, 3):
+        own = run_limit(static, target_world_draws(static, run_seed(7, run)))
+        rec = run_one(static, [("oracle", "ckf")], seed=7, run=run)
+        np.testing.assert_array_equal(rec["limit_pcrlb"], own.pcrlb)
+        np.testing.assert_array_equal(rec["limit_observer"], own.observer)
+        assert float(rec["limit_min_range"]) == own.min_range_km
+    # A moving target's truth, or a bearing-range prior, differs from run to run.
+    assert not limit_shared_by_runs(bo.parse_scenario(MOVING))
+    assert not limit_shared_by_runs(bo.parse_scenario(
+        {**spec, "filter": {"init": "bearing_range"}}))

@@ -58,6 +58,7 @@ __all__ = [
     "TargetTrack",
     "WorldDraws",
     "draw_world",
+    "limit_shared_by_runs",
     "planning_problem",
     "reward_model",
     "run_limit",
@@ -314,6 +315,19 @@ def _bearing_range_prior(
     cov[:2, 2:] = 0.0
     cov[2:, :2] = 0.0
     return mean, cov
+
+
+def limit_shared_by_runs(scenario: Scenario) -> bool:
+    """Whether every run of ``scenario`` has the same planning limit.
+
+    The limit depends on a run only through its truth and the prior of its bound
+    (:func:`run_limit`). Both are the same in every run when every target is static
+    (the truth is the initial state at every step) and the filter starts from the
+    Gaussian prior ``P0`` (``[filter] init = "gaussian"``; the bearing-range prior
+    depends on the run's first bearing and range draw).
+    """
+    return scenario.filter.init == "gaussian" and all(
+        scenario.target_scenario(t).is_static for t in range(scenario.n_targets))
 
 
 def run_limit(

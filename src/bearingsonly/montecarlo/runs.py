@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -11,7 +12,13 @@ from numpy.typing import NDArray
 from bearingsonly.config import Scenario
 from bearingsonly.montecarlo.errors import RunError
 from bearingsonly.montecarlo.records import empty_record
-from bearingsonly.simulation import run_limit, simulate, target_world_draws
+from bearingsonly.planning.limit import Limit
+from bearingsonly.simulation import (
+    limit_shared_by_runs,
+    run_limit,
+    simulate,
+    target_world_draws,
+)
 
 __all__ = ["run_one", "run_seed"]
 
@@ -23,6 +30,25 @@ def run_seed(seed: int, run: int) -> np.random.SeedSequence:
     """
     return np.random.SeedSequence(seed, spawn_key=(run,))
 
+
+@functools.lru_cache(maxsize=4)
+def _shared_limit(scenario: Scenario) -> Limit:
+    """The limit of a scenario whose runs all share it (:func:`limit_shared_by_runs`).
+
+    Computed once per process from any run's draws (run 0 of seed 0), with read-only
+    arrays: a campaign of a static target computes one beam search, not one per run.
+    """
+    limit = run_limit(scenario, target_world_draws(scenario, run_seed(0, 0)))
+    for value in vars(limit).values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    return limit
+
+
+def _run_limit(scenario: Scenario, seed: int, run: int) -> Limit:
+    if limit_shared_by_runs(scenario):
+        return _shared_limit(scenario)
+    return run_limit(scenario, target_world_draws(scenario, run_seed(seed, run)))
 
 
 def run_one(
@@ -54,9 +80,10 @@ def run_one(
     multi = scenario.n_targets > 1
     limit = None
     if scenario.planner.limit_width > 0:
-        # One limit per run: every case flies the same truth.
+        # One limit per run: every case flies the same truth (one per campaign when
+        # every run has the same truth and prior, limit_shared_by_runs).
         try:
-            limit = run_limit(scenario, target_world_draws(scenario, run_seed(seed, run)))
+            limit = _run_limit(scenario, seed, run)
         except Exception as exc:
             raise RunError(f"run {run}, planning limit: {type(exc).__name__}: {exc}") from exc
         rec["limit_pcrlb"][:] = limit.target_pcrlb if multi else limit.pcrlb
