@@ -41,7 +41,8 @@ COST_RUNS = 3
 def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]]:
     """Seconds of one core per run of every case of the reproduction, and of the limit.
 
-    Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`) and
+    Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`; once for
+    the runs of a scenario whose runs share it, as a campaign does) and
     every case (:func:`bearingsonly.simulation.simulate`) on the first ``runs`` seeds
     of the reproduction, in this process (one core), after a warm-up run; the mean per
     run. The three-target sum campaign and the ε sweep fly the same planners.
@@ -51,7 +52,12 @@ def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]
     """
     from bearingsonly.montecarlo import run_seed
     from bearingsonly.scenarios import resolve_scenario
-    from bearingsonly.simulation import run_limit, simulate, target_world_draws
+    from bearingsonly.simulation import (
+        limit_shared_by_runs,
+        run_limit,
+        simulate,
+        target_world_draws,
+    )
 
     rows = []
     kinds = {"mdp": 0.0, "limit": 0.0, "greedy": 0.0, "other": 0.0}
@@ -60,8 +66,11 @@ def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]
         warm = run_seed(0, runs)
         run_limit(scenario, target_world_draws(scenario, warm))
         t0 = time.perf_counter()
-        limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, r)))
-                  for r in range(runs)]
+        if limit_shared_by_runs(scenario):  # a campaign computes it once (montecarlo.runs)
+            limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, 0)))] * runs
+        else:
+            limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, r)))
+                      for r in range(runs)]
         costs = {"limit": (time.perf_counter() - t0) / runs}
         for strategy, filt in cases_for(name):
             simulate(scenario, strategy, filt, warm, limit=limits[0])

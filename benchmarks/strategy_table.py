@@ -122,6 +122,10 @@ def comparison_rows(per_run: dict[str, dict]) -> list[list[str]]:
         ratios = np.median(om[idx], axis=-1) / np.median(ob[idx], axis=-1)
         lo, hi = np.percentile(ratios, [2.5, 97.5])
         cells.append(f"{point:.3f} ({lo:.2f}–{hi:.2f})")
+        # The median of the paired differences, not the ratio of the medians: which
+        # strategy collects more on the same draws, run by run.
+        diff = om - ob
+        cells.append(f"{(diff > 0).sum()}/{R}, {100 * np.median(diff / np.abs(ob)):+.2f} %")
         rows.append(cells)
     return rows
 
@@ -213,7 +217,8 @@ def main() -> str:
                else ""))
     compare = markdown_table(
         ["scenario", "best baseline", "final RMSE mdp / baseline", "p95 mdp / baseline",
-         "objective median mdp / baseline"],
+         "objective median mdp / baseline",
+         "runs with mdp's objective higher, median paired difference"],
         comparison_rows(per_run),
     )
     note = ("mdp against the best baseline (lowest final RMSE), ratio and 95 % paired "
