@@ -9,7 +9,9 @@ has its own observer paths and bound), ``RUNS`` runs (seed 0), through
 * the final position RMSE over the RMS final PCRLB (goal ≤ 1.1 with the best filter);
 * the run-averaged NEES at every step of the last 10 min against its two-sided 95 %
   χ² band (:func:`bearingsonly.metrics.nees_band`; goal: inside it). A pointwise 95 %
-  band is left, by construction, at about one step in twenty by a consistent filter.
+  band is left, by construction, at about one step in twenty by a consistent filter,
+  and the steps are correlated: :func:`consistent_reference` measures how often an
+  exactly consistent filter stays inside at every step of the window.
 
 The planning limit is off (``[planner] limit_width = 0``): it is a reference for the
 planners, and a beam search per run. ``BENCH_FILTER_S4_RUNS`` (default 100) and
@@ -35,6 +37,58 @@ __all__ = ["main"]
 WORKERS = 2
 FILTERS = ("ckf", "gsckf", "pf")
 GOAL = 1.1
+#: Simulated campaigns of :func:`consistent_reference`.
+REFERENCE_CAMPAIGNS = 400
+
+
+def consistent_reference(
+    runs: int, steps: int, campaigns: int = 400, seed: int = 0
+) -> tuple[float, float]:
+    """How a filter that is exactly consistent fares against the pointwise band.
+
+    ``campaigns`` simulated campaigns of ``runs`` runs of a linear Kalman filter (the
+    constant-velocity model of the built-ins, dt = 10 s, q = 1e-8 km²/s³, position
+    fixes of σ = 0.05 km, the scenario's 4 states), whose NEES is exactly χ²(4) at
+    every step and, as in a tracking run, correlated from step to step. Over the last
+    ``steps`` of 180 steps, the run-averaged NEES against :func:`nees_band`.
+
+    Returns
+    -------
+    all_inside : float
+        Fraction of the campaigns inside the band at every one of the ``steps``.
+    mean_inside : float
+        Mean fraction of the steps inside.
+    """
+    rng = np.random.default_rng(seed)
+    dt, q, sigma, K = 10.0, 1e-8, 0.05, 180
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    I2 = np.eye(2)
+    Q = q * np.block([[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]])
+    H = np.hstack([I2, np.zeros((2, 2))])
+    P = np.diag([1.0, 1.0, 1e-4, 1e-4])
+    L0, Lq = np.linalg.cholesky(P), np.linalg.cholesky(Q)
+    gains, infos = [], []
+    for _ in range(K):  # the covariance recursion is the same in every run
+        P = F @ P @ F.T + Q
+        G = P @ H.T @ np.linalg.inv(H @ P @ H.T + sigma**2 * I2)
+        P = (np.eye(4) - G @ H) @ P
+        gains.append(G)
+        infos.append(np.linalg.inv(P))
+    lo, hi = nees_band(runs, 4)
+    all_inside, mean_inside = [], []
+    for _ in range(campaigns):
+        e = rng.standard_normal((runs, 4)) @ L0.T  # estimation error, x - x̂
+        nees = np.empty(K)
+        for k in range(K):
+            e = e @ F.T + rng.standard_normal((runs, 4)) @ Lq.T
+            v = sigma * rng.standard_normal((runs, 2))
+            e = e - (e @ H.T + v) @ gains[k].T
+            nees[k] = np.einsum("ri,ij,rj->r", e, infos[k], e).mean()
+        inside = (nees[-steps:] > lo) & (nees[-steps:] < hi)
+        all_inside.append(bool(inside.all()))
+        mean_inside.append(float(inside.mean()))
+    return float(np.mean(all_inside)), float(np.mean(mean_inside))
 
 
 def _measure(root: Path, runs: int) -> str:
@@ -53,6 +107,8 @@ def _measure(root: Path, runs: int) -> str:
     ratio = rmse[:, -1] / bound[:, -1]
     last = data["time_s"] >= data["time_s"][-1] - 600.0
     lo, hi = nees_band(runs, 4)
+    n_last = int(np.count_nonzero(last))
+    ref_all, ref_mean = consistent_reference(runs, n_last, REFERENCE_CAMPAIGNS)
     rows, inside_all = [], []
     for c, f in enumerate(FILTERS):
         nees = np.mean(data["nees"][c], axis=0)[last]
@@ -82,6 +138,13 @@ def _measure(root: Path, runs: int) -> str:
         f"{100 * inside_all[best]:.0f} % of those steps inside: "
         f"**{'met' if met else 'NOT met'}**. Campaign wall time {wall:.0f} s "
         f"({WORKERS} workers{reused}).",
+        "",
+        "What the goal asks of a consistent filter: a linear Kalman filter whose NEES is "
+        "exactly χ²(4) at every step (a constant-velocity target, position fixes; "
+        f"`consistent_reference`) keeps its {runs}-run mean NEES inside this band "
+        f"at all {n_last} steps in {100 * ref_all:.0f} % of {REFERENCE_CAMPAIGNS} simulated "
+        f"campaigns, and inside at {100 * ref_mean:.0f} % of the steps on average: "
+        "the band is pointwise and the steps are correlated.",
         "",
     ])
 
