@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from bearingsonly.metrics import nees_band, position_rmse, rms_bound
+from bearingsonly.models.target import ConstantVelocity
 from bearingsonly.montecarlo import load_results, run_campaign
 from bearingsonly.scenarios import resolve_scenario
 from benchmarks import markdown_table
@@ -42,7 +43,7 @@ REFERENCE_CAMPAIGNS = 400
 
 
 def consistent_reference(
-    runs: int, steps: int, campaigns: int = 400, seed: int = 0
+    runs: int, steps: int, campaigns: int = REFERENCE_CAMPAIGNS, seed: int = 0
 ) -> tuple[float, float]:
     """How a filter that is exactly consistent fares against the pointwise band.
 
@@ -60,14 +61,13 @@ def consistent_reference(
         Mean fraction of the steps inside.
     """
     rng = np.random.default_rng(seed)
-    dt, q, sigma, K = 10.0, 1e-8, 0.05, 180
-    F = np.eye(4)
-    F[0, 2] = F[1, 3] = dt
+    sigma, K = 0.05, 180
+    motion = ConstantVelocity(dt=10.0, q=1e-8)
+    F, Q, Lq = motion.F, motion.Q, motion.noise_factor
     I2 = np.eye(2)
-    Q = q * np.block([[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]])
     H = np.hstack([I2, np.zeros((2, 2))])
     P = np.diag([1.0, 1.0, 1e-4, 1e-4])
-    L0, Lq = np.linalg.cholesky(P), np.linalg.cholesky(Q)
+    L0 = np.linalg.cholesky(P)
     gains, infos = [], []
     for _ in range(K):  # the covariance recursion is the same in every run
         P = F @ P @ F.T + Q
@@ -108,7 +108,7 @@ def _measure(root: Path, runs: int) -> str:
     last = data["time_s"] >= data["time_s"][-1] - 600.0
     lo, hi = nees_band(runs, 4)
     n_last = int(np.count_nonzero(last))
-    ref_all, ref_mean = consistent_reference(runs, n_last, REFERENCE_CAMPAIGNS)
+    ref_all, ref_mean = consistent_reference(runs, n_last)
     rows, inside_all = [], []
     for c, f in enumerate(FILTERS):
         nees = np.mean(data["nees"][c], axis=0)[last]
