@@ -26,6 +26,7 @@ from bearingsonly.reward import (
     terminal_reward,
 )
 from bearingsonly.rewards import information as reward_module
+from bearingsonly.rewards.information import leg_threat_cost
 from bearingsonly.threats import ThreatField, potential
 from bearingsonly.units import bearing
 
@@ -295,8 +296,8 @@ def test_threat_term_far_from_threat_is_eps_v_dt():
 
 
 def test_threat_term_equals_midpoint_sum_of_potential():
-    # Two ways to the same number: the reward's threat kernel (threat by threat, in
-    # place) against ε Σ_j V(p_j) dt / S with the public potential (20)-(22) of
+    # Two ways to the same number: the reward's threat kernel (compiled, leg by
+    # leg) against ε Σ_j V(p_j) dt / S with the public potential (20)-(22) of
     # bearingsonly.threats. Three threats with different cut-offs (some midpoints
     # inside, some beyond) and one midpoint exactly on a centre (the floor). Same
     # formula, different summation order: rtol 1e-13.
@@ -317,6 +318,32 @@ def test_threat_term_equals_midpoint_sum_of_potential():
     d = np.linalg.norm(mids[..., None, :] - centres, axis=-1)  # (41, 3, L)
     assert np.all(np.any(d <= d_lim, axis=(0, 1)) & np.any(d > d_lim, axis=(0, 1)))
     np.testing.assert_allclose(got, 0.002 * V.sum(-1) * dt / 3, rtol=1e-13)
+
+
+def test_threat_kernel_has_the_bits_of_the_array_form():
+    # The compiled threat term against the same midpoint sum written with numpy
+    # arrays (sub-steps outer, threats inner, one operation at a time), the form it
+    # replaced: equal bit for bit, since numba fuses no multiply-add without fastmath.
+    # Random legs around 5 threats, some midpoints inside a cut-off and some beyond.
+    rng = np.random.default_rng(7)
+    threats = ThreatField(centres=rng.uniform(-10, 10, (5, 2)), d_lim=rng.uniform(1, 12, 5),
+                          keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=3, threats=threats)
+    start = rng.uniform(-15, 15, (300, 2))
+    course = rng.uniform(-np.pi, np.pi, 300)
+    got = leg_threat_cost(m, start, course, 0.1, 10.0)
+    dp = np.stack([1.0 * np.cos(course), 1.0 * np.sin(course)], axis=-1)
+    total = np.zeros(300)
+    for j in range(3):
+        f = (j + 0.5) / 3
+        mx, my = start[:, 0] + f * dp[:, 0], start[:, 1] + f * dp[:, 1]
+        for (cx, cy), lim in zip(threats.centres, threats.d_lim, strict=True):
+            d2 = (mx - cx) * (mx - cx) + (my - cy) * (my - cy)
+            v = 1.0 / np.sqrt(np.maximum(d2, 1e-6))
+            total = np.where(d2 <= lim * lim, total + v, total)
+    expected = total * (0.003 * 10.0 / 3)
+    assert 0 < np.count_nonzero(expected) < 300
+    np.testing.assert_array_equal(got, expected)
 
 
 # --------------------------------------------------------------------- broadcasting

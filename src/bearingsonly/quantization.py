@@ -491,8 +491,11 @@ def sample_process(
     ndarray, shape (H+1, M, n)
         Trajectories in physical units (km, km/s).
     """
+    # check_valid="ignore": the same draws without numpy's test that the SVD rebuilds
+    # the covariance (a filter's covariance is symmetric PSD by construction; the
+    # test was a tenth of a plan's quantization).
     x = rng.multivariate_normal(np.asarray(mean, dtype=float), np.asarray(cov, dtype=float),
-                                size=n_samples)
+                                size=n_samples, check_valid="ignore")
     out = [x]
     for _ in range(horizon):
         out.append(motion.propagate(out[-1], rng=rng))

@@ -124,7 +124,17 @@ class ThreatField:
         return self._subset(self.keepout > 0)
 
     def _subset(self, keep: NDArray[np.bool_]) -> ThreatField:
-        return ThreatField(self.centres[keep], self.d_lim[keep], self.keepout[keep])
+        # A subset of a validated field is valid: built without __post_init__'s checks
+        # and copies (a twentieth of a plan's time when every plan and every strategy
+        # step took two or three subsets).
+        if keep.all():
+            return self
+        out = object.__new__(ThreatField)
+        for name in ("centres", "d_lim", "keepout"):
+            a = getattr(self, name)[keep]  # boolean indexing: a fresh array
+            a.flags.writeable = False
+            object.__setattr__(out, name, a)
+        return out
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ThreatField):

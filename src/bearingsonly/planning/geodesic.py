@@ -94,20 +94,20 @@ def _query(
         if _clear(px[m], py[m], gx, gy, cx, cy, r2):
             out[m] = direct
             continue
-        # Vertices in increasing order of the length of a path through them, taken
-        # as long as that could still improve: the first visible one is the answer.
+        # Vertices in increasing order of the length of a path through them (a stable
+        # sort: the lower index first on a tie): the first visible one is the answer.
+        # Sorted once rather than found by repeated argmin: a blocked point of
+        # scenarios 4 and 6 tries 25 of 66 vertices on average.
         V = vx.shape[0]
         for v in range(V):
             cost[v] = np.hypot(vx[v] - px[m], vy[v] - py[m]) + vd[v]
         best = np.inf
-        for _ in range(V):
-            v = np.argmin(cost)
-            if cost[v] >= best or cost[v] == np.inf:
+        for v in np.argsort(cost, kind="mergesort"):
+            if cost[v] == np.inf:
                 break
             if _clear(px[m], py[m], vx[v], vy[v], cx, cy, r2):
                 best = cost[v]
                 break
-            cost[v] = np.inf
         # A point no vertex is visible from (inside a disc) falls back to the range.
         out[m] = best if best < np.inf else direct
 

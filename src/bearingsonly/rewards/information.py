@@ -82,6 +82,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from bearingsonly.rewards.interface import StageReward
@@ -321,39 +322,59 @@ def _threat_kernel(
 ) -> NDArray[np.float64]:
     """``ε Σ_j V(p0 + f_j dp) dt / S`` (midpoint rule), shapes (..., 2) -> (...).
 
-    The same arithmetic as :func:`bearingsonly.threats.potential`, threat by threat on
-    arrays of the batch shape. Calling ``potential`` on ``(..., S, 2)`` midpoints was
-    ~4x slower (planner: 35 000 legs, 6 threats, S = 2): its broadcasts and its sum run
-    over a last axis of length ``L``, a few elements per inner loop.
+    The same arithmetic as :func:`bearingsonly.threats.potential`, compiled
+    (:func:`_threat_sum`). Calling ``potential`` on ``(..., S, 2)`` midpoints was ~4x
+    slower (planner: 35 000 legs, 6 threats, S = 2): its broadcasts and its sum run
+    over a last axis of length ``L``, a few elements per inner loop; the array
+    version that replaced it, threat by threat over the batch, still made and read
+    eight temporaries of the batch's size per threat and sub-step (a sixth of an
+    MDP plan on scenario 4, with the node test that skipped far nodes).
     """
     shape = np.broadcast_shapes(p0.shape, dp.shape)[:-1]
     field = model.threats
     if model.epsilon == 0.0 or field.n_threats == 0:
         return np.zeros(shape)  # nothing to integrate; same result, no work
-    S = int(model.substeps)
-    lim2 = field.d_lim * field.d_lim
-    floor2 = POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM
-    total = np.zeros(shape)
-    ex = np.empty(shape)
-    ey = np.empty(shape)
-    inside = np.empty(shape, dtype=bool)
+    flat = (int(np.prod(shape, dtype=np.int64)), 2)
+    p0f = np.ascontiguousarray(np.broadcast_to(p0, (*shape, 2)), dtype=float).reshape(flat)
+    dpf = np.ascontiguousarray(np.broadcast_to(dp, (*shape, 2)), dtype=float).reshape(flat)
+    total = np.empty(flat[0])
+    _threat_sum(p0f, dpf, np.ascontiguousarray(field.centres), field.d_lim * field.d_lim,
+                POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps),
+                model.epsilon * dt / int(model.substeps), total)
+    return total.reshape(shape)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _threat_sum(
+    p0: NDArray[np.float64], dp: NDArray[np.float64], centres: NDArray[np.float64],
+    lim2: NDArray[np.float64], floor2: float, S: int, scale: float, out: NDArray[np.float64],
+) -> None:
+    """Loop of :func:`_threat_kernel` over legs ``p0, dp (M, 2)`` into ``out (M,)``.
+
+    Sub-steps outer and threats inner, as :func:`bearingsonly.threats.potential` sums
+    them, with its operations one by one (numba contracts no multiply-add into a fused
+    one without ``fastmath``), so the bits are the array version's. The innermost loop
+    runs over the legs without a branch (the cut-off is a select: adding 0.0 to a
+    positive sum changes no bit), so it vectorises.
+    """
+    M = p0.shape[0]
+    x0 = np.ascontiguousarray(p0[:, 0])
+    y0 = np.ascontiguousarray(p0[:, 1])
+    dx = np.ascontiguousarray(dp[:, 0])
+    dy = np.ascontiguousarray(dp[:, 1])
+    out[:] = 0.0
     for j in range(S):
         f = (j + 0.5) / S
-        mx = p0[..., 0] + f * dp[..., 0]
-        my = p0[..., 1] + f * dp[..., 1]
-        for i in range(field.n_threats):
-            np.subtract(mx, field.centres[i, 0], out=ex)
-            np.subtract(my, field.centres[i, 1], out=ey)
-            ex *= ex
-            ey *= ey
-            ex += ey  # d²
-            np.less_equal(ex, lim2[i], out=inside)  # cut-off of (22): d <= d_lim
-            np.maximum(ex, floor2, out=ex)
-            np.sqrt(ex, out=ex)
-            np.divide(1.0, ex, out=ex)
-            np.add(total, ex, out=total, where=inside)
-    total *= model.epsilon * dt / S
-    return total
+        for i in range(centres.shape[0]):
+            cx, cy, lim = centres[i, 0], centres[i, 1], lim2[i]
+            for m in range(M):
+                ex = (x0[m] + f * dx[m]) - cx
+                ey = (y0[m] + f * dy[m]) - cy
+                d2 = ex * ex + ey * ey
+                v = 1.0 / np.sqrt(max(d2, floor2))
+                out[m] += v if d2 <= lim else 0.0  # cut-off of (22): d <= d_lim
+    for m in range(M):
+        out[m] *= scale
 
 
 def leg_threat_cost(
