@@ -17,6 +17,7 @@ Modules, one concept each (the names below are re-exported here, so
 * :mod:`~bearingsonly.montecarlo.hashing`: the scenario's hash and TOML text.
 * :mod:`~bearingsonly.montecarlo.store`: the directory, manifest, lock and run files.
 * :mod:`~bearingsonly.montecarlo.executors`: serial, process pool, Dask.
+* :mod:`~bearingsonly.montecarlo.warmup`: the pool's workers start with the compiled kernels loaded.
 * :mod:`~bearingsonly.montecarlo.summary`: ``summary.json`` (:func:`summarize`).
 * :mod:`~bearingsonly.montecarlo.netcdf`: ``results.nc`` (:func:`load_results`).
 * :mod:`~bearingsonly.montecarlo.resources`: will it fit (memory and disk, up front)?

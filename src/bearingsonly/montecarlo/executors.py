@@ -73,7 +73,9 @@ def pool(
     task: Task, todo: Sequence[int], workers: int
 ) -> Iterator[tuple[int, dict[str, NDArray[Any]]]]:
     ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["bearingsonly.montecarlo"])
+    # The server imports the package and loads its compiled kernels once (warmup); every
+    # worker of every pool of this process is forked from it, warm.
+    ctx.set_forkserver_preload(["bearingsonly.montecarlo", "bearingsonly.montecarlo.warmup"])
     pending = deque(todo)
     window = 2 * workers
     breaks = 0
