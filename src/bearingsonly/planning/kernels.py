@@ -274,20 +274,25 @@ def closing_terminal(
     t = remaining_s if remaining_s > 0.0 else 0.0
     inv_f2 = 1.0 / (orbit_km * orbit_km)
     orbit_rate = speed / (orbit_km * orbit_km * orbit_km)
+    gx = np.ascontiguousarray(grid_xy[:, 0])
+    gy = np.ascontiguousarray(grid_xy[:, 1])
     for p in range(P):
+        nx, ny, ex = node_xy[p, 0], node_xy[p, 1], excess[p]
+        row = out[p]
+        # Both branches, then a select: the loop compiles to SIMD (the branch kept it
+        # scalar, a third of the terminal value's time); each branch's arithmetic is
+        # the one it had, so the bits are the same.
         for i in range(N):
-            dx = grid_xy[i, 0] - node_xy[p, 0]
-            dy = grid_xy[i, 1] - node_xy[p, 1]
-            d = np.sqrt(dx * dx + dy * dy) + excess[p]
+            dx = gx[i] - nx
+            dy = gy[i] - ny
+            d = np.sqrt(dx * dx + dy * dy) + ex
             d = d if d > orbit_km else orbit_km
             r_end = d - closing * t
-            if r_end > orbit_km:
-                out[p, i] = coef * half_tan * (1.0 / (r_end * r_end) - 1.0 / (d * d))
-            else:
-                t_orbit = t - (d - orbit_km) / closing
-                out[p, i] = coef * (
-                    half_tan * (inv_f2 - 1.0 / (d * d)) + orbit_rate * t_orbit
-                )
+            inv_d2 = 1.0 / (d * d)
+            far = coef * half_tan * (1.0 / (r_end * r_end) - inv_d2)
+            t_orbit = t - (d - orbit_km) / closing
+            near = coef * (half_tan * (inv_f2 - inv_d2) + orbit_rate * t_orbit)
+            row[i] = far if r_end > orbit_km else near
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
