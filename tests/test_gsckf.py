@@ -267,3 +267,91 @@ def test_slices_of_the_flat_batch_change_nothing(monkeypatch):
     np.testing.assert_allclose(sliced.means, whole.means, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(sliced.covs, whole.covs, rtol=1e-12, atol=1e-18)
     assert 0 < whole.live.sum() < 6 * 8  # pruning happened: the gathered path ran too
+
+
+def test_bad_inputs_raise_the_kernels_errors():
+    # The kernel's input checks run as one compiled pass per slice (module notes,
+    # "Batching"): a bad input must raise the kernel's own error, on the all-slots
+    # path and on the gathered one (half the slots removed) alike.
+    mean, cov = bearing_range_prior()
+    f = GaussianSumCKF(MOTION, SENSOR, components=4)
+    prior = f.time_update(f.initialise(np.stack([mean, mean]), cov, observer_xy=np.zeros(2)))
+    z, s = np.full(2, np.deg2rad(40.0)), np.zeros(2)
+    half = prior.weights.copy()
+    half[:, 2:] = 0.0
+    half /= half.sum(axis=-1, keepdims=True)
+    for weights in (prior.weights, half):
+        state = GaussianMixture(weights, prior.means, prior.covs)
+        bad_z = z.copy()
+        bad_z[1] = np.nan
+        with pytest.raises(ValueError, match="bearing z contains NaN or inf"):
+            f.measurement_update(state, bad_z, s)
+        covs = prior.covs.copy()
+        covs[0, 1, 2, 2] = np.inf
+        with pytest.raises(ValueError, match="covariance contains NaN or inf"):
+            f.measurement_update(GaussianMixture(weights, prior.means, covs), z, s)
+        with pytest.raises(ValueError, match="observer is on top of the target estimate"):
+            f.measurement_update(state, z, prior.means[1, 1, :2])
+
+
+def test_compiled_weights_are_the_array_codes_bit_for_bit():
+    # Reference: the array code the compiled passes replaced (module notes,
+    # "Batching"), on random weights with removed slots and tiny weights, for M up to
+    # past numpy's 128-term summation block: equal bit for bit.
+    from bearingsonly.filters.gsckf import _LOG_2PI, _log_weights, _normalise_prune
+
+    rng = np.random.default_rng(11)
+    for M in (1, 3, 8, 130, 300):
+        w = rng.dirichlet(np.ones(M), size=50) * 10.0 ** rng.uniform(-6, 0, (50, M))
+        w[rng.random(w.shape) < 0.2] = 0.0
+        w[np.arange(50), rng.integers(M, size=50)] += 0.5  # every run keeps one
+        w /= w.sum(axis=-1, keepdims=True)
+        nu = 0.02 * rng.standard_normal(w.size)
+        Pzz = rng.uniform(1e-5, 1e-3, w.size)
+        live = w > 0.0
+        with np.errstate(divide="ignore"):
+            loglik = -0.5 * (nu * nu / Pzz + np.log(Pzz) + _LOG_2PI)
+            ref = np.where(live, np.log(np.where(live, w, 1.0)) + loglik.reshape(w.shape),
+                           -np.inf)
+        ref -= ref.max(axis=-1, keepdims=True)
+        ref = np.exp(ref)
+        ref /= ref.sum(axis=-1, keepdims=True)
+        keep = (ref >= 1e-4) | (ref == ref.max(axis=-1, keepdims=True))
+        ref = np.where(keep, ref, 0.0)
+        ref = ref / ref.sum(axis=-1, keepdims=True)
+        got = np.empty_like(w)
+        np.log(w, out=got, where=live)
+        _log_weights(w, nu, Pzz, np.log(Pzz), got)
+        np.exp(got, out=got)
+        _normalise_prune(got, 1e-4)
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_merge_pretest_keeps_exactly_the_exact_tests_candidates():
+    # Reference: the exact candidate test alone, |Δp|² <= d² tr(P_i + P_j) with the
+    # trace summed term by term, on every live pair (the array code's); the compiled
+    # pre-test in front of it must leave the same candidates, including slots pruned
+    # at this step (live before it).
+    from bearingsonly.filters.gsckf import _merge_candidates, _pretest_data
+
+    rng = np.random.default_rng(12)
+    B, M, n, d2 = 400, 6, 4, 1.0
+    m = rng.standard_normal((B, M, n)) * rng.uniform(0.5, 40.0, (B, 1, 1))
+    A = rng.standard_normal((B, M, n, n))
+    c = A @ np.swapaxes(A, -1, -2) + 0.01 * np.eye(n)
+    w = rng.random((B, M))
+    w[rng.random((B, M)) < 0.2] = 0.0
+    w_old = np.where((w == 0.0) & (rng.random((B, M)) < 0.5), 0.3, w)
+    pre = np.empty((3, M, B))
+    _pretest_data(m.reshape(-1, n), c.reshape(-1, n, n), w_old, 0, d2, pre)
+    cand = np.zeros((B, M * (M - 1) // 2), dtype=np.bool_)
+    found = _merge_candidates(pre, w, m, c, d2, cand)
+    iu, ju = np.triu_indices(M, k=1)
+    tr = np.zeros((B, iu.size))
+    for d in range(n):
+        tr += c[:, iu, d, d] + c[:, ju, d, d]
+    dp = m[:, iu, :2] - m[:, ju, :2]
+    ref = (w[:, iu] > 0.0) & (w[:, ju] > 0.0) & (dp[..., 0] ** 2 + dp[..., 1] ** 2 <= d2 * tr)
+    assert 0 < ref.any(axis=-1).sum() < B / 2  # rows with and without a candidate
+    np.testing.assert_array_equal(cand, ref)
+    assert found == ref.any()

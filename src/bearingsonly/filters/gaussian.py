@@ -47,12 +47,22 @@ def symmetrize(
     return out
 
 
-def safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+def safe_cholesky(
+    cov: NDArray[np.float64], *, check_finite: bool = True
+) -> NDArray[np.float64]:
     """Lower Cholesky factor ``S`` with ``S Sᵀ = P`` (eq. (10)), batched.
 
     Falls back to a small diagonal jitter (relative to the largest variance of
     each matrix) when round-off makes a positive semi-definite matrix fail;
     a covariance that is genuinely not positive definite is an error.
+
+    Parameters
+    ----------
+    cov : ndarray, shape (..., n, n)
+    check_finite : bool
+        Reject NaN/inf first (default). ``False`` only for a caller that has
+        checked the whole batch ``cov`` is a slice of (the check costs a call and a
+        pass per slice otherwise).
 
     Raises
     ------
@@ -60,7 +70,7 @@ def safe_cholesky(cov: NDArray[np.float64]) -> NDArray[np.float64]:
         If ``cov`` holds NaN/inf or a matrix that is not positive definite.
     """
     # Checked first: LAPACK does not fail on NaN, it returns a NaN factor.
-    if not np.all(np.isfinite(cov)):
+    if check_finite and not np.all(np.isfinite(cov)):
         raise ValueError("covariance contains NaN or inf")
     try:
         return np.linalg.cholesky(cov)

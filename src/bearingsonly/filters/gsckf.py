@@ -47,25 +47,48 @@ Decisions (not fixed by the sources)
   thousand or two, the size the CKF itself runs at (2,048 was the fastest of 512 to
   8,000 on the 2-core benchmark machine, 4,096 already twice as slow: a slice's
   covariances, 256 KB, fit its 512 KB cache per core). The kernels write each
-  slice into the outputs (``out=``), the same numbers as a plain call. While most slots are live all
-  slots run (a removed slot holds a copy of its run's heaviest component, at zero
-  weight, a valid belief); once fewer than 3/4 are, only the live ones are gathered
-  and run. Weights, pruning and merging are array operations over ``(runs, M)``, with
-  no loop over runs or components: the cost per run-step is the CKF's times at most
-  ``M``, plus these.
+  slice into the outputs (``out=``), the same numbers as a plain call. While most
+  slots are live all slots run (a removed slot holds a copy of its run's heaviest
+  component, at zero weight, a valid belief); once fewer than 3/4 are, only the live
+  ones are gathered and run. Around the kernels, what numpy did in a few dozen
+  passes over ``(runs, M)`` temporaries is compiled (numba), with numpy's arithmetic
+  in numpy's order (its pairwise sums, its NaN-propagating ``max``, the same
+  divisions), so every weight, mean and covariance is bit for bit what the array
+  code gave (checked on every step of eight scenes of 1 to 1000 runs, merging, the
+  gathered path and per-run observers included): the kernel's input checks, one pass
+  per slice (the kernel is then called with ``check=False``; numpy's checks run only
+  to raise their error); the log-likelihoods, normalisation and pruning; the merge
+  test's pre-test (bounds taken from each slice while it is in cache, then pair by
+  pair over all runs); the copies into removed slots. The logarithms and the
+  exponential stay numpy's (libm's, which compiled code would call, can differ from
+  numpy's SIMD ones in the last bit on AVX-512 CPUs). Measured on the 2-core AMD
+  EPYC, the filter benchmark's 1000 runs of 8 components interleaved with the CKF's
+  in one process, at load averages of 0.8 to 3.5 from other work: the GS-CKF costs
+  7.4x to 8.1x the CKF per run-step, against 8.2x to 9.0x for the array code (0.90
+  to 0.92 of its time; the benchmark itself reported 7.0x and 7.3x). Of that, the
+  kernels are ~7x; the logarithms and the exponential ~0.2, the compiled passes
+  ~0.35, the Python around the calls ~0.3, the range split and the final moments
+  0.06. Per slice, numpy's input checks alone had cost 0.26 CKF step-times a step
+  (more than half of it the strided ``mean[..., :2] − s`` with length-2 inner
+  loops).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 from scipy.special import ndtr
 
-from bearingsonly.filters.gaussian import linear_predict, symmetrize
+from bearingsonly.filters.gaussian import (
+    check_bearings,
+    linear_predict,
+    safe_cholesky,
+    symmetrize,
+)
 from bearingsonly.filters.sigma import PointRule, cubature, sigma_point_terms
 from bearingsonly.models.measurement import BearingSensor
 from bearingsonly.models.target import MotionModel
@@ -291,49 +314,70 @@ class GaussianSumCKF:
         batch, M = w.shape[:-1], w.shape[-1]
         n = state.means.shape[-1]
         # One flat CKF batch over (runs · M) components; each component sees its
-        # run's bearing and observer.
-        zf = np.repeat(np.broadcast_to(np.asarray(z, dtype=float), batch).reshape(-1), M)
-        sf = np.repeat(
-            np.broadcast_to(np.asarray(observer_xy, dtype=float), (*batch, 2)).reshape(-1, 2),
-            M, axis=0)
+        # run's bearing and observer. One observer for every run (the usual case)
+        # broadcasts in the kernel as it is: the same numbers, without a copy per
+        # component. (A broadcast assignment copies the bearings in about half the
+        # time of np.repeat, which copies element by element.)
+        zf = np.empty((*batch, M))
+        zf[...] = np.asarray(z, dtype=float)[..., None]
+        zf = zf.reshape(-1)
+        s = np.asarray(observer_xy, dtype=float)
+        shared = s.ndim == 1
+        sf = s if shared else np.repeat(
+            np.broadcast_to(s, (*batch, 2)).reshape(-1, 2), M, axis=0)
         means = np.ascontiguousarray(state.means).reshape(-1, n)
         covs = np.ascontiguousarray(state.covs).reshape(-1, n, n)
         rows = _rows_to_run(w)
         out_m, out_c = _flat_outputs(means, covs, rows)
-        loglik = np.full(w.size, -np.inf)
+        # Innovations and their variances, the likelihood's terms. Slots not run (only
+        # on the gathered path) are removed ones, never read; P_zz = 1 keeps their log
+        # finite.
+        nu = np.empty(w.size)
+        Pzz = np.empty(w.size) if rows is None else np.ones(w.size)
+        wf = np.ascontiguousarray(w, dtype=float).reshape(-1, M)
+        # What the merge pre-test reads (_pretest_data), taken from each slice while
+        # it is in cache: read afterwards, the outputs would all come from memory.
+        merging = self.merge_distance > 0.0 and M > 1
+        d2_cut = self.merge_distance * self.merge_distance
+        pre = np.empty((3, M, wf.shape[0])) if merging else None
         for sl in _chunks(means.shape[0] if rows is None else rows.size):
+            idx = sl if rows is None else rows[sl]  # gathered: copies of the live ones
+            m_in, c_in, z_in = means[idx], covs[idx], zf[idx]
+            s_in = sf if shared else sf[idx]
+            if not _inputs_ok(m_in, c_in, z_in, s_in.reshape(-1, 2)):
+                # The kernel's own checks, compiled into one pass (module notes,
+                # "Batching"); on a failure, numpy's raise their errors.
+                check_bearings(m_in, z_in, s_in)
+                safe_cholesky(c_in)
             if rows is None:  # written in place (slices of the outputs are views)
-                idx = sl
-                _, _, nu, Pzz = sigma_point_terms(self.rule, self.sensor, means[sl], covs[sl],
-                                                  zf[sl], sf[sl], out=(out_m[sl], out_c[sl]))
+                _, _, nu[sl], Pzz[sl] = sigma_point_terms(
+                    self.rule, self.sensor, m_in, c_in, z_in, s_in,
+                    out=(out_m[sl], out_c[sl]), check=False)
+                if merging:
+                    _pretest_data(out_m[sl], out_c[sl], wf, sl.start, d2_cut, pre)
             else:
-                idx = rows[sl]
-                m, c, nu, Pzz = sigma_point_terms(self.rule, self.sensor, means[idx],
-                                                  covs[idx], zf[idx], sf[idx])
+                m, c, nu[idx], Pzz[idx] = sigma_point_terms(
+                    self.rule, self.sensor, m_in, c_in, z_in, s_in, check=False)
                 out_m[idx], out_c[idx] = m, c
-            loglik[idx] = -0.5 * (nu * nu / Pzz + np.log(Pzz) + _LOG_2PI)
-        means = out_m.reshape(state.means.shape)
-        covs = out_c.reshape(state.covs.shape)
-        live = w > 0.0
-        with np.errstate(divide="ignore"):
-            logw = np.where(live, np.log(np.where(live, w, 1.0)) + loglik.reshape(w.shape),
-                            -np.inf)
-        logw -= logw.max(axis=-1, keepdims=True)
-        w_new = np.exp(logw)
-        w_new /= w_new.sum(axis=-1, keepdims=True)
-        w_new = _prune(w_new, self.prune_weight)
-        if self.merge_distance > 0.0 and M > 1:
-            w_new, means, covs = _merge_closest(w_new, means, covs, self.merge_distance)
-        dead = (w_new == 0.0) & live  # removed at this step
-        if dead.any():
-            # A removed slot takes a copy of its run's heaviest component: a belief
-            # as sound as the best one, should the slot be run at zero weight.
-            heaviest = np.argmax(w_new, axis=-1)[..., None]
-            src = np.broadcast_to(heaviest, w_new.shape)[dead]
-            where = np.nonzero(dead)
-            means[where] = means[(*where[:-1], src)]
-            covs[where] = covs[(*where[:-1], src)]
-        return GaussianMixture(w_new, means, covs)
+        if merging and rows is not None:  # the rare gathered path: all at once
+            _pretest_data(out_m, out_c, wf, 0, d2_cut, pre)
+        mf = out_m.reshape(-1, M, n)
+        cf = out_c.reshape(-1, M, n, n)
+        # The logarithms and the exponential stay numpy's, the compiled passes around
+        # them do the rest: compiled code would call libm's, from which numpy's own
+        # SIMD exp and log (AVX-512 CPUs) can differ in the last bit.
+        w_new = np.empty_like(wf)
+        np.log(wf, out=w_new, where=wf > 0.0)  # removed slots: set by _log_weights
+        _log_weights(wf, nu, Pzz, np.log(Pzz), w_new)
+        np.exp(w_new, out=w_new)
+        _normalise_prune(w_new, self.prune_weight)
+        if merging:
+            cand = np.zeros((wf.shape[0], M * (M - 1) // 2), dtype=np.bool_)
+            if _merge_candidates(pre, w_new, mf, cf, d2_cut, cand):
+                w_new, mf, cf = _merge_pairs(w_new, mf, cf, cand, d2_cut)
+        _copy_heaviest(wf, w_new, mf, cf)
+        return GaussianMixture(w_new.reshape(w.shape), mf.reshape(state.means.shape),
+                               cf.reshape(state.covs.shape))
 
     def moments(self, state: GaussianMixture) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The mixture's mean and covariance (:func:`mixture_moments`)."""
@@ -347,10 +391,19 @@ def _rows_to_run(w: NDArray[np.float64]) -> NDArray[np.int64] | None:
     goes on updating it at zero weight, so running it is harmless; while most slots
     are live (over 3/4) that is cheaper than gathering and scattering the live ones.
     """
-    live = w.reshape(-1) > 0.0
-    if live.mean() > 0.75:
+    flat = w.reshape(-1)
+    if 4 * _count_positive(flat) > 3 * flat.size:  # (w > 0).mean() > 0.75, in integers
         return None
-    return np.flatnonzero(live)
+    return np.flatnonzero(flat > 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _count_positive(a: NDArray[np.float64]) -> int:
+    """``np.count_nonzero(a > 0)`` in one pass, without the mask (called twice a step)."""
+    count = 0
+    for v in a:
+        count += v > 0.0
+    return count
 
 
 def _flat_outputs(
@@ -363,84 +416,350 @@ def _flat_outputs(
     return means.copy(), covs.copy()
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _count_nonfinite(bits: NDArray[np.uint64]) -> int:
+    """How many of the doubles whose bits are ``bits`` are NaN or ±inf (all-ones
+    exponent): an integer test without branches, which compiles to SIMD."""
+    exponent = np.uint64(0x7FF0000000000000)
+    count = 0
+    for k in range(bits.size):
+        count += (bits[k] & exponent) == exponent
+    return count
+
+
+@njit(cache=True, nogil=True)
+def _inputs_ok(
+    means: NDArray[np.float64], covs: NDArray[np.float64], z: NDArray[np.float64],
+    s: NDArray[np.float64],
+) -> bool:
+    """Whether ``means (K, n)``, ``covs (K, n, n)``, bearings ``z (K,)`` (all
+    C-contiguous) and observers ``s (K, 2)`` or ``(1, 2)`` (one for all) pass the CKF
+    kernel's input checks (:func:`check_bearings`, a finite covariance for
+    :func:`safe_cholesky`).
+
+    The same tests on the same numbers (finite values; ``Δx² + Δy² < 10⁻¹²`` for the
+    observer on the estimate, ``Δ = x̂ − s``), so it fails exactly where they would
+    raise, in one compiled pass over the slice (numpy's, per slice, cost 0.26 CKF
+    step-times a step; module notes, "Batching").
+    """
+    bad = _count_nonfinite(z.view(np.uint64))
+    bad += _count_nonfinite(means.reshape(-1).view(np.uint64))
+    bad += _count_nonfinite(covs.reshape(-1).view(np.uint64))
+    step = 1 if s.shape[0] > 1 else 0
+    for k in range(means.shape[0]):
+        dx = means[k, 0] - s[k * step, 0]
+        dy = means[k, 1] - s[k * step, 1]
+        bad += dx * dx + dy * dy < 1e-12
+    return bad == 0
+
+
 def _chunks(size: int) -> list[slice]:
     """Consecutive slices of at most ``CHUNK`` elements covering ``range(size)``."""
     return [slice(i, min(i + CHUNK, size)) for i in range(0, size, CHUNK)]
 
 
-def _prune(w: NDArray[np.float64], floor: float) -> NDArray[np.float64]:
-    """Zero the weights below ``floor`` (never the largest) and renormalise."""
-    if floor <= 0.0:
-        return w
-    keep = (w >= floor) | (w == w.max(axis=-1, keepdims=True))
-    w = np.where(keep, w, 0.0)
-    return w / w.sum(axis=-1, keepdims=True)
+@lru_cache(maxsize=8)
+def _pairs(M: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``np.triu_indices(M, k=1)``, cached: the pairs ``(i, j)``, ``i < j``, of ``M``
+    slots, in the order of the merge candidates' columns."""
+    return np.triu_indices(M, k=1)
 
 
-def _merge_closest(
+@njit(cache=True, nogil=True)
+def _log_weights(
+    w: NDArray[np.float64], nu: NDArray[np.float64], Pzz: NDArray[np.float64],
+    log_Pzz: NDArray[np.float64], out: NDArray[np.float64],
+) -> None:
+    """``out (B, M)``, holding ``log w`` on entry where ``w > 0``: ``log w_j +
+    log N(ν_j; 0, P_zz,j)`` minus its row's maximum, ``-inf`` at removed slots
+    (``w_j = 0``, whatever ``out`` held there).
+
+    ``nu``, ``Pzz`` and ``log_Pzz`` are flat ``(B·M,)``. The same operations, in the
+    same order, as numpy's ``-0.5 (ν²/P_zz + log P_zz + log 2π)`` and ``max``: the same
+    bits, in one pass instead of a dozen over temporaries.
+    """
+    B, M = w.shape
+    for b in range(B):
+        top = -np.inf
+        for j in range(M):
+            k = b * M + j
+            if w[b, j] > 0.0:
+                v = out[b, j] + -0.5 * (nu[k] * nu[k] / Pzz[k] + log_Pzz[k] + _LOG_2PI)
+            else:
+                v = -np.inf
+            out[b, j] = v
+            # np.max: the largest, or NaN if there is one.
+            if j == 0 or v > top or v != v:
+                if top == top:
+                    top = v
+        for j in range(M):
+            out[b, j] -= top
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block_sum(a: NDArray[np.float64], b: int, lo: int, n: int) -> float:
+    """``a[b, lo:lo+n].sum()`` for ``n <= 128`` as numpy sums it: in order below 8
+    terms, else in 8 interleaved partial sums added as a tree, then the rest in order."""
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[b, i]
+        return res
+    r0, r1, r2, r3 = a[b, lo], a[b, lo + 1], a[b, lo + 2], a[b, lo + 3]
+    r4, r5, r6, r7 = a[b, lo + 4], a[b, lo + 5], a[b, lo + 6], a[b, lo + 7]
+    i = lo + 8
+    while i < lo + n - n % 8:
+        r0 += a[b, i]
+        r1 += a[b, i + 1]
+        r2 += a[b, i + 2]
+        r3 += a[b, i + 3]
+        r4 += a[b, i + 4]
+        r5 += a[b, i + 5]
+        r6 += a[b, i + 6]
+        r7 += a[b, i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[b, i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _long_sum(a: NDArray[np.float64], b: int, n: int) -> float:
+    """``a[b, :n].sum()`` for ``n > 128`` as numpy sums it: cut in two halves (the
+    first a multiple of 8) summed separately and added, down to blocks of at most 128
+    (:func:`_block_sum`).
+
+    The halving tree is walked with explicit stacks, not by recursion: numba cannot
+    load a cached recursive function (it segfaults, numba issue #6061).
+    """
+    los = np.empty(64, dtype=np.int64)  # pieces pending: start, length, halves begun
+    lens = np.empty(64, dtype=np.int64)
+    done = np.empty(64, dtype=np.int64)
+    vals = np.empty(64)  # sums of the finished pieces, in order
+    top, nv = 0, 0
+    los[0], lens[0], done[0] = 0, n, 0
+    while top >= 0:
+        start, size = los[top], lens[top]
+        if size <= 128:
+            vals[nv] = _block_sum(a, b, start, size)
+            nv += 1
+            top -= 1
+            continue
+        if done[top] == 2:  # both halves summed: first + second, as numpy adds them
+            vals[nv - 2] = vals[nv - 2] + vals[nv - 1]
+            nv -= 1
+            top -= 1
+            continue
+        half = size // 2
+        half -= half % 8
+        done[top] += 1
+        if done[top] == 1:
+            los[top + 1], lens[top + 1] = start, half
+        else:
+            los[top + 1], lens[top + 1] = start + half, size - half
+        done[top + 1] = 0
+        top += 1
+    return vals[0]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row_sum(a: NDArray[np.float64], b: int) -> float:
+    """``a[b].sum()`` bit for bit as numpy sums a contiguous axis (its pairwise
+    summation, :func:`_block_sum` and :func:`_long_sum`)."""
+    n = a.shape[1]
+    return _block_sum(a, b, 0, n) if n <= 128 else _long_sum(a, b, n)
+
+
+@njit(cache=True, nogil=True)
+def _normalise_prune(w: NDArray[np.float64], floor: float) -> None:
+    """Per row of ``w (B, M)`` (unnormalised weights, in place): normalise, then
+    (``floor > 0``) prune: weights below ``floor``, never the largest, go to 0, and
+    the rest are renormalised.
+
+    numpy's arithmetic in one pass: the same divisions, its pairwise sum
+    (:func:`_row_sum`) and its ``max`` (NaN-propagating), so the same bits as
+    ``w / w.sum(-1)`` and ``np.where(keep, w, 0)`` renormalised.
+    """
+    B, M = w.shape
+    for b in range(B):
+        total = _row_sum(w, b)
+        for j in range(M):
+            w[b, j] = w[b, j] / total
+        if floor > 0.0:
+            top = w[b, 0]
+            for j in range(1, M):
+                if top == top and (w[b, j] > top or w[b, j] != w[b, j]):
+                    top = w[b, j]
+            for j in range(M):
+                if not (w[b, j] >= floor or w[b, j] == top):
+                    w[b, j] = 0.0
+            total = _row_sum(w, b)
+            for j in range(M):
+                w[b, j] = w[b, j] / total
+
+
+@njit(cache=True, nogil=True)
+def _pretest_data(
+    m: NDArray[np.float64], c: NDArray[np.float64], w_old: NDArray[np.float64], k0: int,
+    d2_cut: float, out: NDArray[np.float64],
+) -> None:
+    """For the flat components ``k0 + i`` (means ``m (L, n)``, covariances
+    ``c (L, n, n)``; run ``b``, slot ``j`` of ``w_old (B, M)``): the position and the
+    bound of the merge pre-test (:func:`_merge_candidates`) into
+    ``out[:, j, b] = x, y, s t + 10⁻³⁰⁰`` with ``t = Σ_d |c_dd|`` and
+    ``s = d2_cut (1 + 10⁻¹²)``.
+
+    A slot removed before this step gets the bound ``-inf``, which fails the
+    pre-test. Slot-major (``out (3, M, B)``), the pre-test's loop over runs compiles
+    to SIMD.
+    """
+    M = w_old.shape[1]
+    slack = d2_cut * (1.0 + 1e-12)
+    b, j = k0 // M, k0 % M  # stepped, not divided, per component (a division is slow)
+    for i in range(m.shape[0]):
+        if i > 0:
+            j += 1
+            if j == M:
+                b, j = b + 1, 0
+        out[0, j, b] = m[i, 0]
+        out[1, j, b] = m[i, 1]
+        if w_old[b, j] > 0.0:
+            t = 0.0
+            for d in range(c.shape[1]):
+                t += abs(c[i, d, d])
+            out[2, j, b] = slack * t + 1e-300
+        else:
+            out[2, j, b] = -np.inf
+
+
+@njit(cache=True, nogil=True)
+def _merge_candidates(
+    pre: NDArray[np.float64], w: NDArray[np.float64], m: NDArray[np.float64],
+    c: NDArray[np.float64], d2_cut: float, cand: NDArray[np.bool_],
+) -> bool:
+    """Mark in ``cand (B, P)`` (all False on entry) the merge candidates of each row:
+    the pairs ``(i, j)``, ``i < j``, in the order of ``np.triu_indices(M, 1)``, of live
+    components (``w (B, M)`` after pruning) with ``|Δp|² <= d2_cut tr(P_i + P_j)``
+    (positions ``Δp``; means ``m (B, M, n)``, covariances ``c (B, M, n, n)``).
+
+    That is the necessary condition of a Mahalanobis distance below ``√d2_cut``, since
+    ``d² = Δmᵀ A⁻¹ Δm >= |Δm|² / tr A`` with ``A = P_i + P_j``: cheap (positions and
+    traces), it rules out most pairs before any solve (the components of a range
+    split are several σ apart).
+
+    Returns
+    -------
+    bool
+        Whether any pair is a candidate (then :func:`_merge_pairs`).
+
+    Notes
+    -----
+    The exact test sums the trace of a pair term by term, as it always did (the same
+    bits decide), but only in the rows where some pair passes a pre-test on the
+    per-component bounds of :func:`_pretest_data` (``pre (3, M, B)``):
+    ``|Δp|² <= u_i + u_j``, over all runs at once, pair by pair, which compiles to
+    SIMD. Its bound exceeds the exact test's ``d2_cut tr(P_i + P_j)`` whatever the
+    rounding (the roundings of both sides total ~``(2n + 4) 10⁻¹⁶`` of it, far inside
+    the ``10⁻¹²`` margin, and ``10⁻³⁰⁰`` covers subnormal traces, where they are
+    absolute), so a pair it rejects fails the exact test too: the candidates are
+    exactly those of the exact test alone. A slot pruned at this step still has its
+    bound there; the exact test drops it.
+    """
+    B, M = w.shape
+    n = m.shape[2]
+    near = np.zeros(B, dtype=np.int64)
+    x, y, t = pre[0], pre[1], pre[2]
+    for i in range(M):
+        for j in range(i + 1, M):
+            for b in range(B):
+                dx = x[i, b] - x[j, b]
+                dy = y[i, b] - y[j, b]
+                near[b] += not dx * dx + dy * dy > t[i, b] + t[j, b]
+    found = False
+    for b in range(B):
+        if near[b] == 0:
+            continue
+        p = 0
+        for i in range(M):
+            for j in range(i + 1, M):
+                if w[b, i] > 0.0 and w[b, j] > 0.0:
+                    dx = m[b, i, 0] - m[b, j, 0]
+                    dy = m[b, i, 1] - m[b, j, 1]
+                    tr = 0.0
+                    for d in range(n):
+                        tr += c[b, i, d, d] + c[b, j, d, d]
+                    cand[b, p] = dx * dx + dy * dy <= d2_cut * tr
+                    found |= cand[b, p]
+                p += 1
+    return found
+
+
+@njit(cache=True, nogil=True)
+def _copy_heaviest(
+    w_old: NDArray[np.float64], w: NDArray[np.float64], m: NDArray[np.float64],
+    c: NDArray[np.float64],
+) -> None:
+    """Copy, per row, the heaviest component (``np.argmax``: the first) into the slots
+    removed at this step (``w = 0`` where ``w_old > 0``), in place.
+
+    A removed slot then holds a belief as sound as the best one, should it be run at
+    zero weight (:func:`_rows_to_run`).
+    """
+    B, M = w.shape
+    n = m.shape[2]
+    for b in range(B):
+        h = -1
+        for j in range(M):
+            if w[b, j] == 0.0 and w_old[b, j] > 0.0:
+                if h < 0:
+                    h = 0
+                    for i in range(M):
+                        if w[b, i] != w[b, i]:  # np.argmax stops at the first NaN
+                            h = i
+                            break
+                        if w[b, i] > w[b, h]:
+                            h = i
+                for d in range(n):
+                    m[b, j, d] = m[b, h, d]
+                    for e in range(n):
+                        c[b, j, d, e] = c[b, h, d, e]
+
+
+def _merge_pairs(
     w: NDArray[np.float64],
     means: NDArray[np.float64],
     covs: NDArray[np.float64],
-    distance: float,
+    cand: NDArray[np.bool_],
+    d2_cut: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Merge, per batch element, the closest live pair if closer than ``distance``."""
-    M, n = means.shape[-2], means.shape[-1]
-    batch = w.shape[:-1]
-    wf = w.reshape(-1, M)
-    mf = means.reshape(-1, M, n)
-    cf = covs.reshape(-1, M, n, n)
-    iu, ju = np.triu_indices(M, k=1)
-    # d² = Δmᵀ A⁻¹ Δm >= |Δm|² / tr A with A = P_i + P_j: a cheap test (positions and
-    # traces only, one compiled pass over the pairs of every run) that rules out most
-    # pairs before any solve (the components of a range split are several σ apart).
-    d2_cut = distance * distance
-    cand = _merge_candidates(np.ascontiguousarray(wf), np.ascontiguousarray(mf),
-                             np.ascontiguousarray(cf), iu, ju, d2_cut)
-    if not cand.any():
-        return w, means, covs
+    """Merge, per row of ``w (B, M)``, the closest candidate pair (``cand (B, P)``, of
+    :func:`_merge_candidates`) if its ``d² < d2_cut``; new arrays, the inputs untouched.
+
+    Rare (no run of the filter benchmark has a candidate), so plain numpy.
+    """
+    iu, ju = _pairs(w.shape[1])
     d2 = np.full(cand.shape, np.inf)
     r_c, p_c = np.nonzero(cand)
-    A = cf[r_c, iu[p_c]] + cf[r_c, ju[p_c]]
-    dmc = mf[r_c, iu[p_c]] - mf[r_c, ju[p_c]]
+    A = covs[r_c, iu[p_c]] + covs[r_c, ju[p_c]]
+    dmc = means[r_c, iu[p_c]] - means[r_c, ju[p_c]]
     d2[cand] = np.einsum("ci,ci->c", dmc, np.linalg.solve(A, dmc[..., None])[..., 0])
     best = np.argmin(d2, axis=-1)
     rows = np.flatnonzero(d2[np.arange(d2.shape[0]), best] < d2_cut)
     if rows.size == 0:
         return w, means, covs
     i, j = iu[best[rows]], ju[best[rows]]
-    wi, wj = wf[rows, i], wf[rows, j]
+    wi, wj = w[rows, i], w[rows, j]
     wt = wi + wj
-    m = (wi[:, None] * mf[rows, i] + wj[:, None] * mf[rows, j]) / wt[:, None]
-    di, dj = mf[rows, i] - m, mf[rows, j] - m
+    m = (wi[:, None] * means[rows, i] + wj[:, None] * means[rows, j]) / wt[:, None]
+    di, dj = means[rows, i] - m, means[rows, j] - m
     P = (
-        wi[:, None, None] * (cf[rows, i] + di[:, :, None] * di[:, None, :])
-        + wj[:, None, None] * (cf[rows, j] + dj[:, :, None] * dj[:, None, :])
+        wi[:, None, None] * (covs[rows, i] + di[:, :, None] * di[:, None, :])
+        + wj[:, None, None] * (covs[rows, j] + dj[:, :, None] * dj[:, None, :])
     ) / wt[:, None, None]
-    wf, mf, cf = wf.copy(), mf.copy(), cf.copy()
-    wf[rows, i], wf[rows, j] = wt, 0.0
-    mf[rows, i] = m
-    cf[rows, i] = symmetrize(P)
-    return wf.reshape(*batch, M), mf.reshape(*batch, M, n), cf.reshape(*batch, M, n, n)
-
-
-@njit(cache=True, nogil=True)
-def _merge_candidates(
-    w: NDArray[np.float64], m: NDArray[np.float64], c: NDArray[np.float64],
-    iu: NDArray[np.int64], ju: NDArray[np.int64], d2_cut: float,
-) -> NDArray[np.bool_]:
-    """Pairs ``(iu[p], ju[p])`` of live components with ``|Δp|² <= d2_cut tr(P_i + P_j)``
-    (positions ``Δp``), per row of ``w (B, M)``, ``m (B, M, n)``, ``c (B, M, n, n)``:
-    the necessary condition of a Mahalanobis distance below ``√d2_cut``."""
-    B, n = w.shape[0], m.shape[2]
-    out = np.zeros((B, iu.size), dtype=np.bool_)
-    for b in range(B):
-        for p in range(iu.size):
-            i, j = iu[p], ju[p]
-            if w[b, i] > 0.0 and w[b, j] > 0.0:
-                tr = 0.0
-                for d in range(n):
-                    tr += c[b, i, d, d] + c[b, j, d, d]
-                dx = m[b, i, 0] - m[b, j, 0]
-                dy = m[b, i, 1] - m[b, j, 1]
-                out[b, p] = dx * dx + dy * dy <= d2_cut * tr
-    return out
+    w, means, covs = w.copy(), means.copy(), covs.copy()
+    w[rows, i], w[rows, j] = wt, 0.0
+    means[rows, i] = m
+    covs[rows, i] = symmetrize(P)
+    return w, means, covs

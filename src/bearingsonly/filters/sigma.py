@@ -132,6 +132,8 @@ def sigma_point_terms(
     z: NDArray[np.float64],
     observer_xy: NDArray[np.float64],
     out: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    *,
+    check: bool = True,
 ) -> tuple[
     NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]
 ]:
@@ -139,6 +141,9 @@ def sigma_point_terms(
 
     ``out``, if given, is a pair of arrays of the posterior's shapes that receive the
     mean and covariance (the same numbers; a batch in slices writes in place).
+    ``check=False`` skips the input checks (:func:`check_bearings`, a finite
+    covariance): only for a caller that has made them once on the whole batch these
+    inputs are slices of, since per slice they cost a few dozen µs of calls.
 
     Returns
     -------
@@ -150,8 +155,9 @@ def sigma_point_terms(
         Innovation variance ``P_zz`` (14) including ``R`` (rad²): the predicted
         bearing is ``N(ẑ, P_zz)``, the likelihood of a Gaussian-sum component.
     """
-    check_bearings(mean, z, observer_xy)
-    S = safe_cholesky(cov)
+    if check:
+        check_bearings(mean, z, observer_xy)
+    S = safe_cholesky(cov, check_finite=check)
     n = mean.shape[-1]
     # Point offsets S ξ_i (11) as columns, shape (..., n, m): one plain
     # (B·n, n) @ (n, m) product (a broadcast matmul or einsum over the batch is
