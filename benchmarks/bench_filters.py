@@ -376,8 +376,12 @@ def main() -> str:
         "",
         f"Goal: our batched CKF ≤ {GOAL_US} µs per run-step (100x FilterPy's CKF at the "
         f"~140 µs per step measured earlier on this machine): **{ours_ckf_us:.2f} µs wall "
-        f"({ours_ckf_cpu:.2f} µs CPU), {goal}**. Wall times grow with the load average above "
-        "(other work on the 2 cores); CPU time does not count time spent descheduled.",
+        f"({ours_ckf_cpu:.2f} µs CPU), {goal}**; measured side by side in this run, "
+        f"**{fp_us / ours_ckf_us:.0f}x FilterPy's CKF** (the goal's 100x: "
+        f"{verdict(fp_us / ours_ckf_us >= 100)}; the ratio holds when the machine's speed "
+        "changes, which the absolute figure does not). Wall times grow with the load "
+        "average above (other work on the 2 cores); CPU time does not count time spent "
+        "descheduled.",
         "",
         f"{STEPS} predict+update steps per run; median of {REPEATS} repeats after one warm-up.",
         f"filterpy {filterpy.__version__}, stonesoup {stonesoup.__version__}.",
