@@ -469,3 +469,20 @@ def test_axis_and_total_bounds_share_the_runs_prior(tmp_path):
     with load_results(res.out) as ds:
         np.testing.assert_allclose(np.hypot(ds["pcrlb_x"], ds["pcrlb_y"]), ds["pcrlb"],
                                    rtol=1e-12)
+
+
+def test_pool_workers_run_one_blas_thread():
+    # The documented decision (one BLAS/OpenMP thread per worker, two workers on two
+    # cores) holds in the workers themselves: the forkserver is started inside the
+    # one-thread environment, not at the pool's first submit after it (which gave
+    # every worker two OpenBLAS threads). os.getenv is the probe: a builtin, picklable.
+    from bearingsonly.montecarlo.executors import new_pool
+
+    before = os.environ.get("OMP_NUM_THREADS")
+    pool = new_pool(2)
+    try:
+        seen = [pool.submit(os.getenv, "OMP_NUM_THREADS").result() for _ in range(4)]
+    finally:
+        pool.shutdown()
+    assert seen == [before or "1"] * 4  # a value the user set is kept
+    assert os.environ.get("OMP_NUM_THREADS") == before  # this process's is left alone

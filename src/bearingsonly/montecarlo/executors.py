@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import uuid
 from collections import deque
@@ -23,7 +24,7 @@ from bearingsonly.config import Scenario
 from bearingsonly.montecarlo.errors import CampaignError, RunError
 from bearingsonly.montecarlo.runs import run_one
 
-__all__ = ["MAX_POOL_FAILURES", "connect", "dask", "pool", "serial"]
+__all__ = ["MAX_POOL_FAILURES", "connect", "dask", "new_pool", "pool", "serial"]
 
 #: Pool breaks (dead worker processes) in a row, without a finished run, before giving up.
 MAX_POOL_FAILURES = 3
@@ -69,19 +70,30 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
 
 
+def new_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes forked from a warm forkserver, one BLAS thread each.
+
+    The server imports the package and loads its compiled kernels once
+    (:mod:`.warmup`); every worker of every pool of this process is forked from it. It
+    is started inside the one-thread environment: the pool spawns its workers only at
+    its first submit, and a server started then gave every worker two OpenBLAS threads
+    on two cores.
+    """
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["bearingsonly.montecarlo", "bearingsonly.montecarlo.warmup"])
+    with _one_thread_per_process():
+        multiprocessing.forkserver.ensure_running()
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
 def pool(
     task: Task, todo: Sequence[int], workers: int
 ) -> Iterator[tuple[int, dict[str, NDArray[Any]]]]:
-    ctx = multiprocessing.get_context("forkserver")
-    # The server imports the package and loads its compiled kernels once (warmup); every
-    # worker of every pool of this process is forked from it, warm.
-    ctx.set_forkserver_preload(["bearingsonly.montecarlo", "bearingsonly.montecarlo.warmup"])
     pending = deque(todo)
     window = 2 * workers
     breaks = 0
     while pending:
-        with _one_thread_per_process():
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        pool = new_pool(workers)
         inflight: dict[Any, int] = {}
         lost: list[int] = []
         try:
