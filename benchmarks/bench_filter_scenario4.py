@@ -7,11 +7,13 @@ has its own observer paths and bound), ``RUNS`` runs (seed 0), through
 :func:`bearingsonly.montecarlo.run_campaign` (the numbers ``bearingsonly run`` gives):
 
 * the final position RMSE over the RMS final PCRLB (goal ≤ 1.1 with the best filter);
-* the run-averaged NEES at every step of the last 10 min against its two-sided 95 %
-  χ² band (:func:`bearingsonly.metrics.nees_band`; goal: inside it). A pointwise 95 %
-  band is left, by construction, at about one step in twenty by a consistent filter,
-  and the steps are correlated: :func:`consistent_reference` measures how often an
-  exactly consistent filter stays inside at every step of the window.
+* the run-averaged NEES at every step of the last 10 min against the two-sided 95 %
+  χ² band of that window (:func:`bearingsonly.metrics.nees_band` with ``steps`` the
+  window's steps: a consistent filter stays inside it at every step with probability
+  at least 0.95; goal: inside it). The pointwise band of one step is reported too: a
+  consistent filter leaves it, by construction, at about one step in twenty, and
+  :func:`consistent_reference` measures how often an exactly consistent filter stays
+  inside either band at every step of the window.
 
 The planning limit is off (``[planner] limit_width = 0``): it is a reference for the
 planners, and a beam search per run. ``BENCH_FILTER_S4_RUNS`` (default 100) and
@@ -44,8 +46,8 @@ REFERENCE_CAMPAIGNS = 400
 
 def consistent_reference(
     runs: int, steps: int, campaigns: int = REFERENCE_CAMPAIGNS, seed: int = 0
-) -> tuple[float, float]:
-    """How a filter that is exactly consistent fares against the pointwise band.
+) -> tuple[float, float, float]:
+    """How a filter that is exactly consistent fares against the two bands.
 
     ``campaigns`` simulated campaigns of ``runs`` runs of a linear Kalman filter (the
     constant-velocity model of the built-ins, dt = 10 s, q = 1e-8 km²/s³, position
@@ -56,9 +58,14 @@ def consistent_reference(
     Returns
     -------
     all_inside : float
-        Fraction of the campaigns inside the band at every one of the ``steps``.
+        Fraction of the campaigns inside the pointwise band at every one of the
+        ``steps``.
     mean_inside : float
-        Mean fraction of the steps inside.
+        Mean fraction of the steps inside the pointwise band.
+    window_inside : float
+        Fraction of the campaigns inside the window's band (``nees_band(…, steps)``)
+        at every one of the ``steps`` (at least 0.95 by construction, up to the
+        simulation's error).
     """
     rng = np.random.default_rng(seed)
     sigma, K = 0.05, 180
@@ -76,7 +83,8 @@ def consistent_reference(
         gains.append(G)
         infos.append(np.linalg.inv(P))
     lo, hi = nees_band(runs, 4)
-    all_inside, mean_inside = [], []
+    wlo, whi = nees_band(runs, 4, steps=steps)
+    all_inside, mean_inside, window_inside = [], [], []
     for _ in range(campaigns):
         e = rng.standard_normal((runs, 4)) @ L0.T  # estimation error, x - x̂
         nees = np.empty(K)
@@ -88,7 +96,8 @@ def consistent_reference(
         inside = (nees[-steps:] > lo) & (nees[-steps:] < hi)
         all_inside.append(bool(inside.all()))
         mean_inside.append(float(inside.mean()))
-    return float(np.mean(all_inside)), float(np.mean(mean_inside))
+        window_inside.append(bool(((nees[-steps:] > wlo) & (nees[-steps:] < whi)).all()))
+    return float(np.mean(all_inside)), float(np.mean(mean_inside)), float(np.mean(window_inside))
 
 
 def _measure(root: Path, runs: int) -> str:
@@ -108,43 +117,52 @@ def _measure(root: Path, runs: int) -> str:
     last = data["time_s"] >= data["time_s"][-1] - 600.0
     lo, hi = nees_band(runs, 4)
     n_last = int(np.count_nonzero(last))
-    ref_all, ref_mean = consistent_reference(runs, n_last)
-    rows, inside_all = [], []
+    wlo, whi = nees_band(runs, 4, steps=n_last)
+    ref_all, ref_mean, ref_window = consistent_reference(runs, n_last)
+    rows, inside_all, in_window = [], [], []
     for c, f in enumerate(FILTERS):
         nees = np.mean(data["nees"][c], axis=0)[last]
         inside = float(np.mean((nees > lo) & (nees < hi)))
         inside_all.append(inside)
+        in_window.append(bool(np.all((nees > wlo) & (nees < whi))))
         rows.append([
             f"mdp × {f}", f"{rmse[c, -1]:.4f}", f"{bound[c, -1]:.4f}", f"**{ratio[c]:.2f}**",
             f"{np.mean(nees):.2f}", f"{nees.min():.2f} – {nees.max():.2f}",
-            f"{100 * inside:.0f} %",
+            "yes" if in_window[-1] else "no", f"{100 * inside:.0f} %",
         ])
-    # The filter judged: among those within the RMSE goal, the one whose NEES stays
-    # inside the band at the most steps (the lowest ratio if none is within it).
+    # The filter judged: among those within the RMSE goal, one inside the window's
+    # band, then the most steps inside the pointwise band (the lowest ratio if none is
+    # within the RMSE goal).
     within = [c for c in range(len(FILTERS)) if ratio[c] <= GOAL]
-    best = (max(within, key=lambda c: (inside_all[c], -ratio[c])) if within
+    best = (max(within, key=lambda c: (in_window[c], inside_all[c], -ratio[c])) if within
             else int(np.argmin(ratio)))
-    met = ratio[best] <= GOAL and inside_all[best] == 1.0
+    met = ratio[best] <= GOAL and in_window[best]
     head = ["case", "final RMSE (km)", "final PCRLB (km)", "RMSE / PCRLB",
-            "NEES, last 10 min (mean)", "(range over steps)", "steps inside the band"]
+            "NEES, last 10 min (mean)", "(range over steps)",
+            f"inside the window's band [{wlo:.2f}, {whi:.2f}]",
+            f"steps inside the pointwise band [{lo:.2f}, {hi:.2f}]"]
     return "\n".join([
         f"## Scenario 4, MDP (the built-in's default planner), {runs} runs (seed 0)",
         "",
         markdown_table(head, rows),
         "",
-        f"95 % χ² band of the run-averaged NEES ({runs} runs, n = 4): [{lo:.2f}, {hi:.2f}]. "
-        f"Goal: final RMSE / PCRLB ≤ {GOAL} with the best filter and its NEES inside the "
-        f"band over the last 10 min: the nearest is {FILTERS[best]} at {ratio[best]:.2f}, "
-        f"{100 * inside_all[best]:.0f} % of those steps inside: "
+        f"95 % χ² bands of the run-averaged NEES ({runs} runs, n = 4): pointwise (one "
+        f"step) [{lo:.2f}, {hi:.2f}]; over the {n_last} steps of the last 10 min jointly "
+        f"(`nees_band(..., steps={n_last})`, Bonferroni) [{wlo:.2f}, {whi:.2f}]. Goal: "
+        f"final RMSE / PCRLB ≤ {GOAL} with the best filter and its NEES inside the 95 % "
+        f"band over the last 10 min, read as the window's band: {FILTERS[best]} at "
+        f"{ratio[best]:.2f}, {'inside' if in_window[best] else 'not inside'} at every step "
+        f"({100 * inside_all[best]:.0f} % of the steps inside the pointwise band): "
         f"**{'met' if met else 'NOT met'}**. Campaign wall time {wall:.0f} s "
         f"({WORKERS} workers{reused}).",
         "",
-        "What the goal asks of a consistent filter: a linear Kalman filter whose NEES is "
-        "exactly χ²(4) at every step (a constant-velocity target, position fixes; "
-        f"`consistent_reference`) keeps its {runs}-run mean NEES inside this band "
-        f"at all {n_last} steps in {100 * ref_all:.0f} % of {REFERENCE_CAMPAIGNS} simulated "
-        f"campaigns, and inside at {100 * ref_mean:.0f} % of the steps on average: "
-        "the band is pointwise and the steps are correlated.",
+        "Why the window's band: a linear Kalman filter whose NEES is exactly χ²(4) at "
+        "every step (a constant-velocity target, position fixes; `consistent_reference`) "
+        f"keeps its {runs}-run mean NEES inside the pointwise band at all {n_last} steps "
+        f"in only {100 * ref_all:.0f} % of {REFERENCE_CAMPAIGNS} simulated campaigns "
+        f"(inside at {100 * ref_mean:.0f} % of the steps on average), and inside the "
+        f"window's band in {100 * ref_window:.0f} %: judged pointwise at every step, the "
+        "goal would fail an exactly consistent filter most of the time.",
         "",
     ])
 

@@ -6,6 +6,8 @@ relative (a few float64 roundings) unless the value is exact.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from bearingsonly.metrics import (
     axis_rmse,
     keepout_violations,
     leg_threat_distance,
+    nees_band,
     nees_mean,
     plan_time_ms_median,
     position_rmse,
@@ -71,6 +74,31 @@ def test_rmse_leading_case_axis_passes_through():
 def test_rms_bound():
     # sqrt((3² + 4²) / 2) = sqrt(12.5): the bound on the RMSE of two runs with bounds 3, 4.
     np.testing.assert_allclose(rms_bound(np.array([[3.0], [4.0]])), [np.sqrt(12.5)], rtol=RTOL)
+
+
+def test_nees_band_one_step_is_the_chi2_quantiles():
+    # R = 100 runs of n = 4 states: 100 × mean NEES ~ χ²(400); its 2.5 % and 97.5 %
+    # quantiles are 346.48 and 457.31 (scipy.stats.chi2.ppf), so the band is /100.
+    lo, hi = nees_band(100, 4)
+    assert lo == pytest.approx(3.4648, abs=1e-4)
+    assert hi == pytest.approx(4.5731, abs=1e-4)
+
+
+def test_nees_band_over_steps_holds_jointly():
+    # K independent steps of a consistent filter: P(inside at all K) = (1 - 0.05/K)^K
+    # exactly for the Bonferroni band (0.9512 for K = 61), against 0.95^61 = 0.044 for
+    # the pointwise one. 4000 simulated windows: binomial standard error <= 0.0034.
+    rng = np.random.default_rng(1)
+    K, R, n, windows = 61, 100, 4, 4000
+    nees = rng.chisquare(R * n, size=(windows, K)) / R
+    for steps, expected in ((K, (1 - 0.05 / K) ** K), (1, 0.95**K)):
+        lo, hi = nees_band(R, n, steps=steps)
+        inside = ((nees > lo) & (nees < hi)).all(axis=1).mean()
+        assert inside == pytest.approx(expected, abs=4 * 0.0034)
+    wider = [nees_band(R, n, steps=k) for k in (1, 10, 61)]
+    assert all(a[0] > b[0] and a[1] < b[1] for a, b in itertools.pairwise(wider))
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        nees_band(R, n, steps=0)
 
 
 def test_nees_mean_ignores_nan():

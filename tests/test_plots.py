@@ -206,6 +206,20 @@ def test_strategy_trajectories(ds, scenario):
     assert len(_lines(ax, plots.TRUTH_COLOUR)) == 1
 
 
+def test_nees_draws_the_pointwise_and_the_joint_band(ds):
+    # RUNS = 3 runs of a 4-state target over the 20 steps after the first: the shaded
+    # band is nees_band(3, 4) and the dashed lines nees_band(3, 4, steps=20), wider.
+    fig = plots.plot_nees(ds)
+    ax = fig.axes[0]
+    lo, hi = bo.metrics.nees_band(RUNS, 4)
+    jlo, jhi = bo.metrics.nees_band(RUNS, 4, steps=20)
+    assert jlo < lo and jhi > hi
+    dashed = sorted(ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == "--")
+    np.testing.assert_allclose(dashed, [jlo, jhi])
+    (band,) = ax.patches
+    np.testing.assert_allclose([band.get_y(), band.get_y() + band.get_height()], [lo, hi])
+
+
 def test_case_selection(ds):
     assert plots.case_label(ds, 2) == "random × ekf"
     assert plots.case_index(ds, "random", "ekf") == 2

@@ -149,21 +149,50 @@ def nees_mean(nees: ArrayLike) -> float:
     return float(np.mean(a[finite]))
 
 
-def nees_band(runs: int, n: int, level: float = 0.95) -> tuple[float, float]:
+def nees_band(
+    runs: int, n: int, level: float = 0.95, steps: int = 1
+) -> tuple[float, float]:
     """Two-sided ``level`` band of the run-averaged NEES of a consistent filter.
 
     With ``R`` independent runs of an ``n``-state filter, ``R × (mean NEES)`` is
     χ² with ``R n`` degrees of freedom (Bar-Shalom, Li and Kirubarajan, *Estimation
     with Applications to Tracking and Navigation*, Wiley 2001, §5.4.2), so the band
-    is ``χ²_{Rn}((1 ∓ level)/2) / R``.
+    of one step is ``χ²_{Rn}((1 ∓ level)/2) / R``.
+
+    With ``steps = K > 1`` the band is simultaneous over a window of ``K`` steps: a
+    consistent filter stays inside it at *every* step of the window with probability
+    at least ``level``, whatever the correlation between the steps (Bonferroni: each
+    tail gets ``(1 - level) / (2K)``). The one-step band is pointwise: a consistent
+    filter leaves it at about one step in twenty, so "inside at every step of a
+    window" judged against it fails consistent filters most of the time.
+
+    Parameters
+    ----------
+    runs : int
+        Runs ``R`` averaged.
+    n : int
+        State size.
+    level : float
+        Probability of the band, in (0, 1).
+    steps : int
+        Steps ``K >= 1`` the band must hold over jointly.
 
     Returns
     -------
     lo, hi : float
+
+    Examples
+    --------
+    >>> [round(b, 2) for b in nees_band(100, 4)]
+    [3.46, 4.57]
+    >>> [round(b, 2) for b in nees_band(100, 4, steps=61)]
+    [3.12, 5.01]
     """
     from scipy.stats import chi2
 
-    tail = 0.5 * (1.0 - level)
+    if steps < 1:
+        raise ValueError(f"nees_band: steps must be >= 1, got {steps}")
+    tail = 0.5 * (1.0 - level) / steps
     lo, hi = chi2.ppf([tail, 1.0 - tail], runs * n) / runs
     return float(lo), float(hi)
 

@@ -661,7 +661,10 @@ def plot_nees(ds: xr.Dataset, strategy: str | None = None, level: float = 0.95) 
     Returns
     -------
     matplotlib.figure.Figure
-        Log y; the band shaded grey, the state size dotted.
+        Log y; the pointwise band of one step shaded grey, the band that holds
+        jointly over every step drawn dashed (``nees_band(…, steps=K)``: a consistent
+        filter stays inside it at all ``K`` steps with probability ``level``; it
+        leaves the pointwise one at about one step in twenty), the state size dotted.
     """
     cases = _filter_cases(ds, strategy)
     filters = _names(ds, "filter")
@@ -673,6 +676,11 @@ def plot_nees(ds: xr.Dataset, strategy: str | None = None, level: float = 0.95) 
     fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
     ax.axhspan(lo, hi, color="#cccccc", alpha=0.6,
                label=f"{100 * level:g} % χ² band ({runs} runs, n = {n})")
+    steps = int(ds.sizes["step"]) - 1
+    for edge in nees_band(runs, n, level, steps=steps):
+        ax.axhline(edge, color="#777777", lw=0.9, ls="--",
+                   label=f"{100 * level:g} % band jointly over the {steps} steps"
+                   if edge < n else None)
     ax.axhline(n, color="black", lw=0.8, ls=":")
     for k, c in enumerate(cases):
         nees = ds["nees"].isel(case=c).mean("run").values
