@@ -481,7 +481,9 @@ def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
     plan.append((
         "nees", "",
         f"NEES per filter in {name}, mean over {runs} runs, with the 95 % χ² band of a "
-        "consistent filter (grey) and the state size (dotted).",
+        "consistent filter at one step (grey; a consistent filter leaves it at about one "
+        "step in twenty), the 95 % band that holds at every step at once (dashed) and "
+        "the state size (dotted).",
         lambda: plots.plot_nees(ds),
     ))
     plan.append((
@@ -533,7 +535,8 @@ def _multi_target_plan(
              f"Position RMSE over the PCRLB against time, {who}, per filter ({runs} runs).",
              lambda v=view: plots.plot_bound_ratio(v)),
             (f"nees_{tname}", "",
-             f"NEES per filter, {who}, mean over {runs} runs, with the 95 % χ² band.",
+             f"NEES per filter, {who}, mean over {runs} runs, with the 95 % χ² "
+             "band of one step (grey) and of every step at once (dashed).",
              lambda v=view: plots.plot_nees(v)),
             (f"fisher_information_{tname}", "",
              f"Accumulated Fisher information (19) of {who} along the observer path, "
