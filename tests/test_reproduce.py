@@ -76,6 +76,7 @@ def test_reproduce_pipeline(tmp_path, short_scenarios):
     for n in (3, 7, 12, 13, 14, 15):
         assert f"paper figure {n})" in page
     assert len(re.findall(r'src="data:image/png;base64,', page)) == 8
+    assert "runs per ε: 1," in page  # the trade-off caption states the sweep's runs
     # The sweep: one campaign per ε with mdp and greedy.
     for eps in rp.SWEEP_EPSILONS:
         sw = json.loads((out / "sweep" / f"eps_{eps:g}" / "summary.json").read_text())

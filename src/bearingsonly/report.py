@@ -877,9 +877,11 @@ def make_index_figures(
     campaigns: Sequence[Campaign],
     sweep: Mapping[str, Sequence[tuple[float, float, float]]] | None = None,
     targets: Sequence[Mapping[str, Any]] = (),
+    sweep_runs: int | None = None,
 ) -> list[RenderedFigure]:
     """Cross-scenario figures (3, 7, 11, 12), scenario 4's comparisons (13, 14, 15),
-    the planning limit of every scenario, the ε trade-off (``sweep``, if given) and the
+    the planning limit of every scenario, the ε trade-off (``sweep``, if given; its
+    caption states ``sweep_runs``, the runs per ε, when given) and the
     sum/worst trade-off of several targets (``targets``: the ``summary.json`` of the
     three-target campaigns, one per ``[reward] targets``).
 
@@ -921,7 +923,10 @@ def make_index_figures(
         plan.append((
             "tradeoff", "",
             "Final position RMSE against threat exposure as the threat weight ε of (23) "
-            "sweeps (scenario 4, mdp and greedy with the CKF).",
+            "sweeps (scenario 4, mdp and greedy with the CKF"
+            + (f"; runs per ε: {sweep_runs}, and where the two curves are close their order "
+               "is within these runs' noise" if sweep_runs else "")
+            + ").",
             lambda: plots.plot_tradeoff(sweep),
         ))
     picked = target_cases(*targets)

@@ -256,7 +256,8 @@ def reproduce(
         stage("campaign", "epsilon_sweep", t0, runs=n_sweep)
     t0 = time.perf_counter()
     campaigns = [report.load_campaign(d) for d in dirs]
-    index_figures = report.make_index_figures(root, campaigns, sweep=sweep, targets=targets)
+    index_figures = report.make_index_figures(root, campaigns, sweep=sweep, targets=targets,
+                                              sweep_runs=n_sweep if sweep else None)
     stage("figures", "index", t0)
     t0 = time.perf_counter()
     timings = {"runs": runs, "seed": seed, "workers": workers, "stages": stages}
