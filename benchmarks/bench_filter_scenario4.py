@@ -93,10 +93,11 @@ def consistent_reference(
             v = sigma * rng.standard_normal((runs, 2))
             e = e - (e @ H.T + v) @ gains[k].T
             nees[k] = np.einsum("ri,ij,rj->r", e, infos[k], e).mean()
-        inside = (nees[-steps:] > lo) & (nees[-steps:] < hi)
+        window = nees[-steps:]
+        inside = (window > lo) & (window < hi)
         all_inside.append(bool(inside.all()))
         mean_inside.append(float(inside.mean()))
-        window_inside.append(bool(((nees[-steps:] > wlo) & (nees[-steps:] < whi)).all()))
+        window_inside.append(bool(((window > wlo) & (window < whi)).all()))
     return float(np.mean(all_inside)), float(np.mean(mean_inside)), float(np.mean(window_inside))
 
 

@@ -257,7 +257,7 @@ def reproduce(
     t0 = time.perf_counter()
     campaigns = [report.load_campaign(d) for d in dirs]
     index_figures = report.make_index_figures(root, campaigns, sweep=sweep, targets=targets,
-                                              sweep_runs=n_sweep if sweep else None)
+                                              sweep_runs=n_sweep)
     stage("figures", "index", t0)
     t0 = time.perf_counter()
     timings = {"runs": runs, "seed": seed, "workers": workers, "stages": stages}

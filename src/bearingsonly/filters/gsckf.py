@@ -476,24 +476,29 @@ def _log_weights(
 
     ``nu``, ``Pzz`` and ``log_Pzz`` are flat ``(B·M,)``. The same operations, in the
     same order, as numpy's ``-0.5 (ν²/P_zz + log P_zz + log 2π)`` and ``max``: the same
-    bits, in one pass instead of a dozen over temporaries.
+    bits, in two passes per row instead of a dozen over temporaries.
     """
     B, M = w.shape
     for b in range(B):
-        top = -np.inf
         for j in range(M):
             k = b * M + j
             if w[b, j] > 0.0:
-                v = out[b, j] + -0.5 * (nu[k] * nu[k] / Pzz[k] + log_Pzz[k] + _LOG_2PI)
+                out[b, j] += -0.5 * (nu[k] * nu[k] / Pzz[k] + log_Pzz[k] + _LOG_2PI)
             else:
-                v = -np.inf
-            out[b, j] = v
-            # np.max: the largest, or NaN if there is one.
-            if j == 0 or v > top or v != v:
-                if top == top:
-                    top = v
+                out[b, j] = -np.inf
+        top = _row_max(out, b)
         for j in range(M):
             out[b, j] -= top
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _row_max(a: NDArray[np.float64], b: int) -> float:
+    """``a[b].max()`` as numpy's ``max``: the largest, or the first NaN if there is one."""
+    top = a[b, 0]
+    for j in range(1, a.shape[1]):
+        if top == top and (a[b, j] > top or a[b, j] != a[b, j]):
+            top = a[b, j]
+    return top
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -588,10 +593,7 @@ def _normalise_prune(w: NDArray[np.float64], floor: float) -> None:
         for j in range(M):
             w[b, j] = w[b, j] / total
         if floor > 0.0:
-            top = w[b, 0]
-            for j in range(1, M):
-                if top == top and (w[b, j] > top or w[b, j] != w[b, j]):
-                    top = w[b, j]
+            top = _row_max(w, b)
             for j in range(M):
                 if not (w[b, j] >= floor or w[b, j] == top):
                     w[b, j] = 0.0

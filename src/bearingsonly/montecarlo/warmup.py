@@ -1,7 +1,7 @@
 """Warm worker processes: the compiled kernels loaded once, in the forkserver.
 
 The local pool's workers are forked from a forkserver
-(:func:`~bearingsonly.montecarlo.executors.pool`), which imports this module before it
+(:func:`~bearingsonly.montecarlo.executors.new_pool`), which imports this module before it
 forks any of them. Every compiled kernel of the package (numba, ``cache=True``) is
 loaded from its on-disk cache on its first call in a process: measured at 1.3 s for
 the first run of a fresh process on scenario 4 (nine cases, 2-core AMD EPYC), paid

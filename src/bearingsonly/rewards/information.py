@@ -334,22 +334,24 @@ def _threat_kernel(
     field = model.threats
     if model.epsilon == 0.0 or field.n_threats == 0:
         return np.zeros(shape)  # nothing to integrate; same result, no work
-    flat = (int(np.prod(shape, dtype=np.int64)), 2)
-    p0f = np.ascontiguousarray(np.broadcast_to(p0, (*shape, 2)), dtype=float).reshape(flat)
-    dpf = np.ascontiguousarray(np.broadcast_to(dp, (*shape, 2)), dtype=float).reshape(flat)
-    total = np.empty(flat[0])
-    _threat_sum(p0f, dpf, np.ascontiguousarray(field.centres), field.d_lim * field.d_lim,
-                POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps),
-                model.epsilon * dt / int(model.substeps), total)
+    # One contiguous copy per coordinate, the layout the kernel's loop vectorises over.
+    x0, y0, dx, dy = (np.ascontiguousarray(np.broadcast_to(a[..., k], shape), dtype=float)
+                      .reshape(-1) for a in (p0, dp) for k in (0, 1))
+    total = np.empty(x0.size)
+    _threat_sum(x0, y0, dx, dy, np.ascontiguousarray(field.centres),
+                field.d_lim * field.d_lim, POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM,
+                int(model.substeps), model.epsilon * dt / int(model.substeps), total)
     return total.reshape(shape)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _threat_sum(
-    p0: NDArray[np.float64], dp: NDArray[np.float64], centres: NDArray[np.float64],
-    lim2: NDArray[np.float64], floor2: float, S: int, scale: float, out: NDArray[np.float64],
+    x0: NDArray[np.float64], y0: NDArray[np.float64], dx: NDArray[np.float64],
+    dy: NDArray[np.float64], centres: NDArray[np.float64], lim2: NDArray[np.float64],
+    floor2: float, S: int, scale: float, out: NDArray[np.float64],
 ) -> None:
-    """Loop of :func:`_threat_kernel` over legs ``p0, dp (M, 2)`` into ``out (M,)``.
+    """Loop of :func:`_threat_kernel` over legs from ``(x0, y0)`` by ``(dx, dy)``
+    (contiguous, ``(M,)`` each) into ``out (M,)``.
 
     Sub-steps outer and threats inner, as :func:`bearingsonly.threats.potential` sums
     them, with its operations one by one (numba contracts no multiply-add into a fused
@@ -357,11 +359,7 @@ def _threat_sum(
     runs over the legs without a branch (the cut-off is a select: adding 0.0 to a
     positive sum changes no bit), so it vectorises.
     """
-    M = p0.shape[0]
-    x0 = np.ascontiguousarray(p0[:, 0])
-    y0 = np.ascontiguousarray(p0[:, 1])
-    dx = np.ascontiguousarray(dp[:, 0])
-    dy = np.ascontiguousarray(dp[:, 1])
+    M = x0.shape[0]
     out[:] = 0.0
     for j in range(S):
         f = (j + 0.5) / S
