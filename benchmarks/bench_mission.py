@@ -10,12 +10,12 @@ Issue 10 asks, on the built-in with a final waypoint (``scenario4_goal``), that
 One campaign of every strategy on ``scenario4_goal`` (the planning limit flown,
 ``oracle``, included), then ``mdp`` and the limit on the same scenario without the
 goal (``[mission]`` keeps only the stand-off) with the same seed, and, to show how the
-price of the goal depends on where it lies, ``mdp`` with the goal moved toward the
-target's end position (``GOAL_SWEEP``, fewer runs). Stand-off violations are counted
-on the truth.
+price of the goal depends on where it lies, ``mdp`` and the limit flown with the goal
+moved toward the target's end position (``GOAL_SWEEP``, fewer runs). Stand-off
+violations are counted on the truth.
 
 Environment (for a quicker look; the report states the values used):
-``BENCH_MISSION_RUNS`` (default 100), ``BENCH_MISSION_SWEEP_RUNS`` (default 10; 0 =
+``BENCH_MISSION_RUNS`` (default 100), ``BENCH_MISSION_SWEEP_RUNS`` (default 30; 0 =
 no sweep), ``BENCH_MISSION_OUT`` (keep the campaigns there instead of a temporary
 directory that is removed afterwards; an existing campaign there is resumed).
 """
@@ -68,9 +68,16 @@ def _final_errors(out: Path) -> np.ndarray:
     return np.hypot(d[..., 0], d[..., 1])
 
 
+def _rms_final_bound(out: Path, case: int, runs: int) -> float:
+    """RMS over the first ``runs`` runs of case ``case``'s final position PCRLB (km)."""
+    ds = load_results(out)
+    final = np.asarray(ds["pcrlb_run"].values)[case, :runs, -1]
+    return float(np.sqrt(np.mean(final**2)))
+
+
 def main() -> str:
     runs = int(os.environ.get("BENCH_MISSION_RUNS", "100"))
-    sweep_runs = int(os.environ.get("BENCH_MISSION_SWEEP_RUNS", "10"))
+    sweep_runs = int(os.environ.get("BENCH_MISSION_SWEEP_RUNS", "30"))
     keep = os.environ.get("BENCH_MISSION_OUT")
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="bench_mission_"))
     try:
@@ -152,28 +159,38 @@ def _main(runs: int, sweep_runs: int, out: Path) -> str:
 
     if sweep_runs > 0:
         rows = []
-        b = float(np.sqrt(np.mean(without[0, :sweep_runs] ** 2)))
+        n = min(sweep_runs, runs)
+        b = float(np.sqrt(np.mean(without[0, :n] ** 2)))
+        # The limit's final bound without the goal, over the same runs (per-run bounds
+        # combined as every RMSE's bound is, metrics.rms_bound).
+        b_lim = _rms_final_bound(out / "no_goal", 1, n)
         end = scenario.initial_target_state()[:2] + scenario.initial_target_state()[2:] * (
             scenario.duration_s)
         for g in ((float(goal[0]), float(goal[1])), *GOAL_SWEEP):
             if g == (float(goal[0]), float(goal[1])):
-                errs = with_goal[names.index("mdp"), :sweep_runs]
+                errs = with_goal[names.index("mdp"), :n]
+                a_lim = _rms_final_bound(out / "goal", names.index("oracle"), n)
                 reached = "(above)"
             else:
+                tag = f"goal_{g[0]:g}_{g[1]:g}"
                 s = scenario.with_overrides({"mission.goal_km": list(g)})
-                res, _, _ = _campaign(s, [("mdp", "ckf")], sweep_runs, out,
-                                      f"goal_{g[0]:g}_{g[1]:g}")
-                errs = _final_errors(out / f"goal_{g[0]:g}_{g[1]:g}")[0]
-                reached = f"{res['cases'][0]['goal_reached_runs']}/{sweep_runs}"
+                res, _, _ = _campaign(s, [("mdp", "ckf"), ("oracle", "ckf")], n, out, tag)
+                errs = _final_errors(out / tag)[0]
+                a_lim = _rms_final_bound(out / tag, 1, n)
+                reached = ", ".join(f"{c['goal_reached_runs']}/{n}" for c in res["cases"])
             a = float(np.sqrt(np.mean(errs**2)))
             rows.append([f"({g[0]:g}, {g[1]:g})", f"{np.hypot(*(np.array(g) - end)):.1f}",
-                         reached, f"{a:.4f}", f"{a / b:.2f}"])
+                         reached, f"{a:.4f}", f"{a / b:.2f}", f"{a_lim:.4f}",
+                         f"{a_lim / b_lim:.2f}"])
         lines += [
-            f"### Where the goal lies (mdp, the first {sweep_runs} runs, paired)", "",
-            f"The target ends near ({end[0]:.0f}, {end[1]:.0f}) km (nominal). Ratio: final "
-            f"RMSE over the same runs without the goal ({b:.4f} km).", "",
+            f"### Where the goal lies (mdp and the limit flown, the first {n} runs, paired)",
+            "",
+            f"The target ends near ({end[0]:.0f}, {end[1]:.0f}) km (nominal). Ratios: over "
+            f"the same runs without the goal (mdp's final RMSE {b:.4f} km; the limit "
+            f"flown's final PCRLB {b_lim:.4f} km). Arrived: mdp, then the limit flown.", "",
             markdown_table(["goal km", "goal to target end km", "arrived",
-                            "final RMSE km", "ratio"], rows),
+                            "mdp final RMSE km", "mdp ratio", "limit final PCRLB km",
+                            "limit ratio"], rows),
             "",
         ]
     lines.append(f"Load average at the end: {machine_info()['load']}.")
