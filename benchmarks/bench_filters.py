@@ -25,6 +25,7 @@ particles; ours also regularises (Gaussian kernel), Stone Soup's is its plain SI
 from __future__ import annotations
 
 import datetime
+import time
 import warnings
 
 import filterpy
@@ -243,6 +244,36 @@ def normal_costs(size: int = 2_000_000) -> dict[str, float]:
     return out
 
 
+def pf_phases(scene: dict[str, np.ndarray]) -> tuple[float, float]:
+    """CPU µs per run-step of our PF's time update and measurement update, apart.
+
+    The run of :func:`run_ours` (``PF_RUNS`` runs, ``PF_PARTICLES`` particles), each
+    call timed with the process clock; median over ``REPEATS`` repeats of the sums.
+    """
+    f = make_filter("pf", ConstantVelocity(DT, Q), BearingSensor(SIGMA),
+                    {"particles": PF_PARTICLES})
+    z, obs = scene["z"][:PF_RUNS], scene["obs"]
+    mean = scene["mean0"][:PF_RUNS]
+    cov = np.broadcast_to(scene["P0"], (*mean.shape, 4))
+    predict, update = [], []
+    for _ in range(REPEATS + 1):  # the first is the warm-up
+        rng = np.random.default_rng(7)
+        state = f.initialise(mean, cov, observer_xy=obs[0], rng=rng)
+        tp = tu = 0.0
+        for k in range(1, z.shape[1]):
+            t0 = time.process_time()
+            state = f.time_update(state, rng=rng)
+            t1 = time.process_time()
+            state = f.measurement_update(state, z[:, k], obs[k], rng=rng)
+            tp += t1 - t0
+            tu += time.process_time() - t1
+        predict.append(tp)
+        update.append(tu)
+    steps = PF_RUNS * (z.shape[1] - 1)
+    return (float(np.median(predict[1:])) / steps * 1e6,
+            float(np.median(update[1:])) / steps * 1e6)
+
+
 def main() -> str:
     warnings.filterwarnings("ignore", module="stonesoup")
     scene = make_scene(RUNS, STEPS, rng=np.random.default_rng(2024))
@@ -336,6 +367,7 @@ def main() -> str:
     ]
     goal = "met" if ours_ckf_us <= GOAL_US else "NOT met"
     draws = normal_costs()
+    pf_predict, pf_update = pf_phases(scene)
     floor_us = 4 * draws["PF ziggurat"] * PF_PARTICLES / 1e3
 
     def verdict(ok: bool) -> str:
@@ -367,12 +399,18 @@ def main() -> str:
         f"against the goal's {GOAL_PF_US:g} µs for everything "
         f"({GOAL_PF_US * 1e3 / PF_PARTICLES:.0f} ns per particle-step). The rest "
         "(propagation, arctan2 and weights, resampling, moments) is compiled too, the "
-        "weights vectorised. The PF runs on one core: its normals come from one stream "
-        "in a fixed order, and a second thread for the weights measured slower with "
-        "this machine's second core busy (pf module notes). What would close the gap: "
-        "a faster bit generator (the Generator is the caller's), or fewer normals per "
-        "particle (a Rao-Blackwellised PF sampling only the positions, with a Kalman "
-        "filter per particle for the velocities: another filter).",
+        "weights vectorised. Timed apart in this run (CPU, the same 20 runs): the time "
+        f"update (propagation and its normals) {pf_predict:.0f} µs per run-step, the "
+        f"measurement update (one arctan2 and one exp per particle, the weights, "
+        f"resampling and regularisation when due) {pf_update:.0f} µs"
+        + (f": the measurement update alone is above the goal's {GOAL_PF_US:g} µs, so "
+           "fewer normals (a Rao-Blackwellised PF sampling only the positions, 2 "
+           "normals instead of 4) would not reach it either"
+           if pf_update > GOAL_PF_US else "")
+        + ". The PF runs on one core: its normals come from one stream in a fixed "
+        "order, and a second thread for the weights measured slower with this "
+        "machine's second core busy (pf module notes); with both cores free, a thread "
+        "per core would at best halve these figures.",
         "",
         f"Goal: our batched CKF ≤ {GOAL_US} µs per run-step (100x FilterPy's CKF at the "
         f"~140 µs per step measured earlier on this machine): **{ours_ckf_us:.2f} µs wall "
