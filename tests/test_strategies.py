@@ -137,11 +137,30 @@ def test_fixed_flies_straight_toward_the_initial_estimate_without_threats():
 
 
 def test_escape_takes_the_action_away_from_the_nearest_threat():
-    scenario = bo.parse_scenario({**BASE, "threats": [{"position_km": [1.0, 0.0]}]})
+    scenario = bo.parse_scenario({**BASE, "threats": [{"position_km": [1.5, 0.0],
+                                                       "keepout_km": 0.5}]})
     problem = planning_problem(scenario)
-    # Heading east straight at the threat: turning +60° or -60° gains the most distance.
+    # Heading east straight at the disc: turning +60° or -60° gains the most distance.
     a = escape_action(np.zeros(2), 0.0, problem)
     assert abs(abs(problem.actions[a]) - np.deg2rad(60.0)) < 1e-12
+
+
+def test_escape_ignores_a_threat_without_keep_out_radius():
+    # Boxed in by a 3 km disc 0.2 km ahead (every 1 km leg enters it), with a
+    # potential-only threat (no keep-out radius) behind, nearer to the observer than
+    # the disc's centre. Steering away from that one (the nearest centre) took -20°,
+    # ending 0.714 km inside the disc; the disc is what boxes the observer in, and
+    # ±60° end only 0.165 km inside it (3 - |(cos 60°, ±sin 60°) - (3.2, 0)|).
+    scenario = bo.parse_scenario({**BASE, "threats": [
+        {"position_km": [3.2, 0.0], "keepout_km": 3.0},
+        {"position_km": [-1.0, 0.5]},
+    ]})
+    problem = planning_problem(scenario)
+    assert not feasible_actions(np.zeros(2), 0.0, problem).any()
+    a = escape_action(np.zeros(2), 0.0, problem)
+    assert abs(abs(problem.actions[a]) - np.deg2rad(60.0)) < 1e-12
+    end = np.array([np.cos(problem.actions[a]), np.sin(problem.actions[a])])
+    assert np.isclose(3.0 - np.hypot(*(end - [3.2, 0.0])), 0.165, atol=5e-4)
 
 
 def _enumerated_viability(xy, course, problem, lookahead):

@@ -18,6 +18,7 @@ import pytest
 from bearingsonly import cli
 from bearingsonly.assembly import planning_problem
 from bearingsonly.config import ScenarioError, parse_scenario
+from bearingsonly.models.observer import observer_step
 from bearingsonly.montecarlo import load_results, run_campaign, scenario_toml, summarize
 from bearingsonly.montecarlo.records import TIMING_SUMMARY_KEYS
 from bearingsonly.planning.limit import planning_limit, planning_limit_targets
@@ -28,12 +29,20 @@ from bearingsonly.planning.mdp import (
     plan_targets,
     target_coefficients,
 )
-from bearingsonly.planning.strategies import DecisionContext, focus_target, with_targets
+from bearingsonly.planning.mission import standoff_radius
+from bearingsonly.planning.strategies import (
+    DecisionContext,
+    allowed_actions,
+    focus_target,
+    make_strategy,
+    with_targets,
+)
 from bearingsonly.quantization import quantize_process
 from bearingsonly.replay import replay_payload
 from bearingsonly.report import load_campaign
 from bearingsonly.scenarios import resolve_scenario
 from bearingsonly.simulation import run_limit, simulate, target_world_draws, world_draws
+from bearingsonly.units import wrap_angle
 
 NEAR = {"name": "near", "motion": "static", "position_km": [12.0, 6.0]}
 FAR = {"name": "far", "motion": "constant_velocity", "position_km": [30.0, 25.0],
@@ -415,3 +424,63 @@ def test_several_targets_same_numbers_with_any_worker_count(tmp_path):
     strip = [[{k: v for k, v in c.items() if k not in TIMING_SUMMARY_KEYS} for c in r.summary[
         "cases"]] for r in (a, b)]
     assert strip[0] == strip[1]
+
+
+# --------------------------------------------------------------------------- with a mission
+
+def _standoff_context(s):
+    """Observer 1.5 km west of NEAR heading straight at it; FAR, the least known, is the
+    focus, so a stand-off kept only from the focus would let every leg through."""
+    near = (np.array([12.0, 6.0]), np.eye(2) * 1e-4)
+    far = (np.array([30.0, 25.0, -0.005, 0.0]), np.diag([4.0, 4.0, 1e-5, 1e-5]))
+    north = (np.array([3.0, 28.0]), np.eye(2) * 1e-2)
+    ctx = DecisionContext(3, np.array([10.5, 6.0]), 0.0, *near, s.steps - 3, False)
+    ctx = with_targets(ctx, [near, far, north], s.target_weights(), s.reward.targets)
+    assert ctx.focus == 1
+    return ctx, near
+
+
+@pytest.mark.parametrize("strategy", ["mdp", "greedy", "dopt", "perpendicular", "random",
+                                      "fixed"])
+def test_standoff_is_kept_from_every_target(strategy):
+    s = _scenario(targets=[NEAR, FAR, NORTH], mission={"standoff_km": 1.0})
+    p = planning_problem(s)
+    ctx, near = _standoff_context(s)
+    # The planners' stand-off from NEAR's estimate: 1 km + 2σ (σ = 0.01 km), static.
+    rho = standoff_radius(p.mission, near[1], np.zeros(2), p.dt)
+    assert rho == pytest.approx(1.02)
+    ends = observer_step(ctx.observer_xy, wrap_angle(ctx.course + p.actions), p.speed, p.dt)
+    r = np.hypot(*(ends - near[0]).T)
+    assert r.min() < rho  # the straight leg would end 0.5 km from NEAR
+    mask = allowed_actions(ctx, p)
+    assert mask.any() and np.all(r[mask] >= rho)
+    strat = make_strategy(strategy, p, 1) if strategy == "mdp" else make_strategy(strategy, p)
+    a = strat.decide(ctx, rng=np.random.default_rng(0)).action
+    assert r[a] >= rho
+    if strategy == "mdp":
+        # The tree itself drops every leg that ends within the stand-off of NEAR
+        # (static: its predicted estimate stays put), not only the root's.
+        for level in strat._plan.levels[1:]:
+            assert np.all(np.hypot(*(level.position - near[0]).T)[
+                _reached_nodes(strat._plan.levels, level)] >= rho)
+
+
+def _reached_nodes(levels, level):
+    """Mask of the nodes of ``level`` that some unpruned leg of the tree leads to."""
+    t = next(i for i, lv in enumerate(levels) if lv is level)
+    live = np.zeros(level.size, dtype=bool)
+    prev = levels[t - 1].children
+    live[prev[prev >= 0]] = True
+    return live
+
+
+def test_limit_of_several_targets_keeps_the_goal():
+    goal = [-4.0, 7.0]
+    mission = {"goal_km": goal, "arrive_by_s": 150.0, "goal_radius_km": 1.0}
+    s = _scenario(targets=[NEAR, FAR], mission=mission)
+    free = _scenario(targets=[NEAR, FAR])
+    worlds = target_world_draws(s, 0)
+    arrived = [np.any(np.hypot(*(lim.observer - goal).T) <= 1.0)
+               for lim in (run_limit(free, worlds), run_limit(s, worlds))]
+    # Without the goal the limit flies east, toward the targets; with it, it arrives.
+    assert arrived == [False, True]

@@ -355,6 +355,7 @@ def run_limit(
                 weights=scenario.target_weights(), criterion=scenario.reward.targets,
                 floor_km=scenario.limit_floor_km(),
                 width=p.limit_width if width is None else width,
+                mission=scenario.planning_mission(),
             )
         world = world[0]
     return planning_limit(

@@ -352,6 +352,60 @@ def _backtrack(
     return seq
 
 
+def _admit(
+    start: NDArray[np.float64],
+    ends: NDArray[np.float64],
+    new_crs: NDArray[np.float64],
+    floor_ok: NDArray[np.bool_],
+    field: ThreatField,
+    reached: NDArray[np.bool_],
+    k: int,
+    speed: float,
+    dt: float,
+    max_turn: float,
+    mission: Mission | None,
+    extra: float,
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """The children a beam step keeps, and whether each child has reached the goal.
+
+    ``start, ends (C, 2)``, ``new_crs (C,)``: every child's leg (``C = B A``, parent
+    ``c // A``); ``floor_ok (C,)``: its bearing keeps the floor; ``reached (B,)``: the
+    parents' goal flags. A child is kept when its leg misses every keep-out radius,
+    keeps the floor and (with a goal) keeps the goal reachable by the deadline
+    (:func:`.mission.reachable`, ``extra`` km of detour) or has reached it.
+    """
+    A = ends.shape[0] // reached.shape[0]
+    goal = mission is not None and mission.has_goal
+    clear = leg_feasible(start, ends, field) if field.n_threats else np.ones(ends.shape[0], bool)
+    child_reached = np.repeat(reached, A)
+    reach = np.ones(ends.shape[0], dtype=bool)
+    if goal:
+        assert mission is not None
+        child_reached = child_reached | mission.arrived(ends)
+        reach = child_reached | reachable(mission, ends, new_crs, (k + 1) * dt, speed, dt,
+                                          max_turn, extra)
+    idx = np.flatnonzero(clear & reach & floor_ok)
+    if idx.size == 0:
+        # Every child breaks a constraint. Home to the goal (the child of least
+        # required time, as every strategy does) among those that keep the floor,
+        # then among the clear ones; without a goal relax the floor; boxed in
+        # (every leg enters a radius), take the child ending farthest from the
+        # nearest threat, as every strategy's escape does.
+        if goal:
+            assert mission is not None
+            need = required_time_s(mission, ends, new_crs, speed, dt, max_turn, extra)
+            for ok in (clear & floor_ok, clear):
+                if ok.any():
+                    idx = np.array([int(np.argmin(np.where(ok, need, np.inf)))])
+                    break
+        if idx.size == 0:
+            idx = np.flatnonzero(clear)
+        if idx.size == 0:
+            d = np.hypot(*(ends[:, None, :] - field.centres[None]).transpose(2, 0, 1))
+            idx = np.array([int(np.argmax(d.min(axis=1)))])
+    return idx, child_reached
+
+
 def _beam(
     truth: NDArray[np.float64],
     observer_xy: NDArray[np.float64],
@@ -398,34 +452,8 @@ def _beam(
         ends = observer_step(start, new_crs, speed, dt)
         rel = truth[k + 1, :2] - ends
         r2 = rel[:, 0] ** 2 + rel[:, 1] ** 2
-        clear = leg_feasible(start, ends, field) if field.n_threats else np.ones(r2.size, bool)
-        child_reached = np.repeat(reached, A)
-        reach = np.ones(r2.size, dtype=bool)
-        if goal:
-            assert mission is not None
-            child_reached = child_reached | mission.arrived(ends)
-            reach = child_reached | reachable(mission, ends, new_crs, (k + 1) * dt, speed, dt,
-                                              max_turn, extra)
-        floor_ok = r2 >= floor2
-        idx = np.flatnonzero(clear & reach & floor_ok)
-        if idx.size == 0:
-            # Every child breaks a constraint. Home to the goal (the child of least
-            # required time, as every strategy does) among those that keep the floor,
-            # then among the clear ones; without a goal relax the floor; boxed in
-            # (every leg enters a radius), take the child ending farthest from the
-            # nearest threat, as every strategy's escape does.
-            if goal:
-                assert mission is not None
-                need = required_time_s(mission, ends, new_crs, speed, dt, max_turn, extra)
-                for ok in (clear & floor_ok, clear):
-                    if ok.any():
-                        idx = np.array([int(np.argmin(np.where(ok, need, np.inf)))])
-                        break
-            if idx.size == 0:
-                idx = np.flatnonzero(clear)
-            if idx.size == 0:
-                d = np.hypot(*(ends[:, None, :] - field.centres[None]).transpose(2, 0, 1))
-                idx = np.array([int(np.argmax(d.min(axis=1)))])
+        idx, child_reached = _admit(start, ends, new_crs, r2 >= floor2, field, reached, k,
+                                    speed, dt, max_turn, mission, extra)
         parent, act = idx // A, idx % A
         # Exact Kalman-form bound update with the bearing at step k+1.
         x = np.broadcast_to(truth[k + 1], (idx.size, n))
@@ -595,13 +623,15 @@ def _beam_targets(
     offsets_deg: tuple[float, ...],
     weights: NDArray[np.float64],
     mode: str,
+    mission: Mission | None = None,
 ) -> tuple[NDArray[np.int64], float]:
     """:func:`_beam` for several targets: each member carries one bound per target.
 
     A child is ranked by the criterion (:func:`_criterion`) of the targets' completion
     scores, each the single-target rollout score from the child (an optimistic value
     per target: its rollout serves that target alone); the floor holds for every
-    target. The best final member is chosen by the exact criterion.
+    target, and a ``mission`` goal as in :func:`_beam`. The best final member is
+    chosen by the exact criterion.
     """
     T = len(truths)
     K = truths[0].shape[0] - 1
@@ -620,6 +650,10 @@ def _beam_targets(
     act_cos, act_sin = np.cos(actions), np.sin(actions)
     Finvs = [np.linalg.inv(m.F) for m in motions]
     switch_km = floor_km + _CLOSE_LEGS * step_km
+    goal = mission is not None and mission.has_goal
+    max_turn = float(np.max(np.abs(actions)))
+    extra = standoff_detour_km(floor_km) if goal and mission.standoff_km > 0 else 0.0  # type: ignore[union-attr]
+    reached = np.array([goal and bool(mission.arrived(pos[0]))])  # type: ignore[union-attr]
     final = np.zeros(1)
     for k in range(K):
         new_crs = wrap_angle(crs[:, None] + actions[None, :]).ravel()  # (B*A,)
@@ -629,14 +663,8 @@ def _beam_targets(
         for truth in truths:
             rel = truth[k + 1, :2] - ends
             far &= rel[:, 0] ** 2 + rel[:, 1] ** 2 >= floor2
-        clear = (leg_feasible(start, ends, field) if field.n_threats
-                 else np.ones(ends.shape[0], bool))
-        idx = np.flatnonzero(clear & far)
-        if idx.size == 0:  # as in _beam: relax the floor, then escape
-            idx = np.flatnonzero(clear)
-            if idx.size == 0:
-                d = np.hypot(*(ends[:, None, :] - field.centres[None]).transpose(2, 0, 1))
-                idx = np.array([int(np.argmax(d.min(axis=1)))])
+        idx, child_reached = _admit(start, ends, new_crs, far, field, reached, k, speed, dt,
+                                    max_turn, mission, extra)
         parent, act = idx // A, idx % A
         Pns = []
         scores = np.empty((idx.size, T))
@@ -664,11 +692,15 @@ def _beam_targets(
         chosen[k, : keep.size] = act[keep]
         pos, crs = ends[idx[keep]], new_crs[idx[keep]]
         Ps = [Pn[keep] for Pn in Pns]
+        reached = child_reached[idx[keep]]
         if k + 1 == K:
             final = _criterion(np.stack([P[:, 0, 0] + P[:, 1, 1] for P in Ps], axis=1),
                                weights, mode)
+            if goal and reached.any():
+                final = np.where(reached, final, np.inf)  # a member that missed the goal loses
     best = int(np.argmin(final))
-    return _backtrack(chosen, parents, best), float(final[best])
+    missed = goal and not bool(reached[best])
+    return _backtrack(chosen, parents, best), float(final[best]) if not missed else np.inf
 
 
 def planning_limit_targets(
@@ -688,6 +720,7 @@ def planning_limit_targets(
     floor_km: float = 1.0,
     width: int = DEFAULT_WIDTH,
     offsets_deg: tuple[float, ...] = (15.0, 30.0, 45.0),
+    mission: Mission | None = None,
 ) -> Limit:
     """The planning limit of several targets seen from one observer.
 
@@ -710,6 +743,9 @@ def planning_limit_targets(
     criterion : {"worst", "sum"}
     observer_xy, course, sensor, actions, speed, dt, threats, floor_km, width, offsets_deg
         As in :func:`planning_limit`.
+    mission : Mission, optional
+        As in :func:`planning_limit`: the goal reachable by its deadline from every
+        step (``floor_km`` is the stand-off where the mission has one).
 
     Returns
     -------
@@ -731,9 +767,11 @@ def planning_limit_targets(
     best_seq, best_val = None, np.inf
     w = int(width)
     while w >= 1:
+        # As planning_limit: a beam whose best member missed the goal scores inf.
         seq, val = _beam_targets(truths, observer_xy, course, P0s, motions, sensor, actions,
-                                 speed, dt, field, floor_km, w, offsets_deg, w_t, criterion)
-        if val < best_val:
+                                 speed, dt, field, floor_km, w, offsets_deg, w_t, criterion,
+                                 mission)
+        if val < best_val or best_seq is None:
             best_seq, best_val = seq, val
         w //= 2
     assert best_seq is not None

@@ -355,7 +355,10 @@ class Plan:
     root_values : ndarray, shape (A,)
         ``Σ_i p_0(i) Q_0(root, a, i)``; ``-inf`` for infeasible actions.
     timings : dict
-        Seconds spent in ``quantization``, ``tree``, ``reward``, ``induction``.
+        Seconds spent in ``quantization``, ``tree`` (the tree, its approach cone and
+        mission pruning), ``threat`` (the threat term), ``induction`` (the rest of the
+        backward induction and the terminal value) and ``root`` (the root's action
+        values); :func:`plan_targets` adds ``others`` (the other targets' terms).
     extra : list of ndarray, length H
         Several targets (:func:`plan_targets`): the node-level terms ``e_t (P_t, A)``
         added to every cell's stage reward (the other targets' expected information);
@@ -836,6 +839,8 @@ def plan_targets(
     remaining_s: float,
     horizon: int | None = None,
     rng: np.random.Generator,
+    start_s: float = 0.0,
+    goal_reached: bool = False,
 ) -> Plan:
     """:func:`plan` for several targets: backward induction over one target's chain.
 
@@ -857,8 +862,10 @@ def plan_targets(
 
     Cost: T quantizations and T information evaluations over the tree per plan (the
     primary's inside the fused kernel), one induction; the approach cone holds for
-    every target's predicted estimate. The others' closing values use straight-line
-    distances (no detour map).
+    every target's predicted estimate, and so does a ``[mission]`` stand-off
+    (:func:`mission_prune` once per target, on its own predicted estimate and
+    stand-off radius). The others' closing values use straight-line distances (no
+    detour map).
 
     Parameters
     ----------
@@ -866,7 +873,7 @@ def plan_targets(
         Every target's filter posterior.
     weights : ndarray, shape (T,)
     criterion : {"sum", "worst"}
-    observer_xy, course, problem, remaining_s, horizon, rng
+    observer_xy, course, problem, remaining_s, horizon, rng, start_s, goal_reached
         As in :func:`plan`; ``problem.target_motions`` gives every target's model.
 
     Returns
@@ -903,6 +910,20 @@ def plan_targets(
     )
     for qz in (quant, *(q for _, _, q in others)):
         levels = approach_cone(levels, _mean_path(qz), prob)
+    if problem.mission is not None:
+        # As plan(): the stand-off in the tree, now from every target; the goal
+        # (tested once) only with goal_in_tree.
+        paths = {primary: _mean_path(quant)}
+        paths.update((o, _mean_path(q)) for o, (_, _, q) in zip(
+            (o for o in range(len(targets)) if o != primary), others, strict=True))
+        for o, (m_o, c_o) in enumerate(targets):
+            standoff = standoff_radius(problem.mission, c_o,
+                                       m_o[2:4] if m_o.shape[0] >= 4 else np.zeros(2),
+                                       problem.dt)
+            levels = mission_prune(
+                levels, paths[o], prob, start_s=start_s,
+                goal_reached=goal_reached or not problem.goal_in_tree or o > 0,
+                standoff_km=standoff)
     t2 = time.perf_counter()
     extra = [np.zeros((level.size, prob.actions.shape[0])) for level in levels[:-1]]
     if threat_scale != 1.0:

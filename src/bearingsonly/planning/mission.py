@@ -5,7 +5,8 @@ goal by a deadline, and to keep ``standoff_km`` from the target. Every strategy
 takes only actions that keep the goal *reachable*: from the action's end point,
 at the time it is reached, the goal can still be reached by the deadline without
 entering a keep-out radius. This module is the test (pure numpy over the geodesic
-distances of :mod:`.geodesic`) and the tree pruning the MDP applies.
+distances of :mod:`.geodesic`); the MDP prunes its tree with it
+(:func:`bearingsonly.planning.mdp.mission_prune`).
 
 Reachability (docs/design.rst, "Final waypoint"). From a point ``p`` with course
 ``c`` at time ``t`` the goal is reachable when

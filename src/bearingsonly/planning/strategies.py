@@ -241,7 +241,7 @@ def _viability(
     course: float,
     problem: PlanningProblem,
     lookahead: int,
-    extra: tuple[NDArray[np.float64], float] | None = None,
+    extra: Sequence[tuple[NDArray[np.float64], float]] = (),
 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Mask ``(A,)`` of the actions that are safe to fly from ``(observer_xy, course)``.
 
@@ -259,19 +259,20 @@ def _viability(
     (:func:`_viability_search`: it stops at the first clear continuation, so it
     usually tests a few legs per action).
 
-    ``extra = (centre, radius)`` adds one more disc to keep out of (the mission's
-    stand-off around the estimate, :func:`allowed_actions`).
+    ``extra``: more discs ``(centre, radius)`` to keep out of (the mission's
+    stand-off around each target's estimate, :func:`allowed_actions`).
     """
     A = problem.actions.shape[0]
     # Only keep-out circles within reach of the lookahead legs matter.
     field = problem.reward.threats.nearby(
         observer_xy, (lookahead + 1) * problem.speed * problem.dt
     ).keepouts()
-    if extra is not None and extra[1] > 0:
-        centre, radius = extra
+    discs = [(np.asarray(c, dtype=float).reshape(1, 2), float(r)) for c, r in extra if r > 0]
+    if discs:
         field = ThreatField(
-            centres=np.vstack([field.centres, np.asarray(centre, dtype=float).reshape(1, 2)]),
-            d_lim=np.append(field.d_lim, 1.0), keepout=np.append(field.keepout, radius),
+            centres=np.vstack([field.centres, *(c for c, _ in discs)]),
+            d_lim=np.append(field.d_lim, np.ones(len(discs))),
+            keepout=np.append(field.keepout, [r for _, r in discs]),
         )
     if field.n_threats == 0:
         return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
@@ -382,6 +383,9 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     Decision (docs/design.rst, "Final waypoint"): keep-out radii come first (they
     are hard), then the waypoint, then the stand-off. The mask is empty only when
     no action is keep-out feasible (strategies then take :func:`escape_action`).
+    With several targets the stand-off is kept from every target's estimate (one
+    disc each); "farthest from the estimate" is then farthest from the nearest
+    one, and the reachability test adds the detour around the largest disc.
     """
     feasible = feasible_actions(ctx.observer_xy, ctx.course, problem)
     m = problem.mission
@@ -391,20 +395,25 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     new_course = wrap_angle(ctx.course + p.actions)
     ends = observer_step(ctx.observer_xy, new_course, p.speed, p.dt)
     clear = np.ones_like(feasible)
-    centre = ctx.mean[:2]
-    radius = standoff_radius(m, ctx.cov, ctx.mean[2:4] if ctx.mean.shape[0] >= 4
-                             else np.zeros(2), p.dt)
-    if radius > 0:
+    centres, discs, radius = [], [], 0.0
+    for mean, cov in ctx.targets or ((ctx.mean, ctx.cov),):
+        velocity = mean[2:4] if mean.shape[0] >= 4 else np.zeros(2)
+        r = standoff_radius(m, cov, velocity, p.dt)
+        if r <= 0:
+            centres.append(mean[:2])
+            continue
         # The stand-off disc is kept out of like a keep-out radius, with the same
         # lookahead, and widened by the target's motion over the lookahead legs: a
         # one-leg test against the disc at the leg's end let greedy fly to the edge of
         # a disc that then moved onto it (7 run-steps inside the true stand-off in 50
         # runs of scenario4_goal).
-        velocity = ctx.mean[2:4] if ctx.mean.shape[0] >= 4 else np.zeros(2)
-        centre = ctx.mean[:2] + velocity * p.dt
+        centres.append(mean[:2] + velocity * p.dt)
         drift = float(np.hypot(*velocity)) * SAFETY_LOOKAHEAD * p.dt
-        viable, leg_ok = _viability(ctx.observer_xy, ctx.course, p, SAFETY_LOOKAHEAD,
-                                    (centre, radius + drift))
+        discs.append((centres[-1], r + drift))
+        radius = max(radius, r)
+    centre = np.array(centres)
+    if discs:
+        viable, leg_ok = _viability(ctx.observer_xy, ctx.course, p, SAFETY_LOOKAHEAD, discs)
         clear = viable if viable.any() else leg_ok
     if not m.has_goal or ctx.goal_reached:
         both = feasible & clear
@@ -417,7 +426,7 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     if (feasible & reach & clear).any():
         return feasible & reach & clear
     if (feasible & reach).any():
-        # No leg keeps the stand-off at all: leave its disc as fast as the goal allows.
+        # No leg keeps the stand-off at all: leave the discs as fast as the goal allows.
         return feasible & reach if clear.any() else _farthest(feasible & reach, ends, centre)
     need = required_time_s(m, ends, new_course, p.speed, p.dt, p.max_turn, extra)
     homing = np.zeros_like(feasible)
@@ -426,10 +435,12 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
 
 
 def _farthest(
-    mask: NDArray[np.bool_], ends: NDArray[np.float64], centre: NDArray[np.float64]
+    mask: NDArray[np.bool_], ends: NDArray[np.float64], centres: NDArray[np.float64]
 ) -> NDArray[np.bool_]:
-    """One-hot ``(A,)``: the action of ``mask`` whose end is farthest from ``centre``."""
-    d = np.where(mask, np.hypot(*(ends - centre).T), -np.inf)
+    """One-hot ``(A,)``: the action of ``mask`` whose end is farthest from the nearest
+    of ``centres (C, 2)``."""
+    gap = np.hypot(*(ends[:, None, :] - centres[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+    d = np.where(mask, gap, -np.inf)
     out = np.zeros_like(mask)
     out[int(np.argmax(d))] = True
     return out
@@ -444,14 +455,17 @@ def _fallback(mask: NDArray[np.bool_], ctx: DecisionContext, problem: PlanningPr
 def escape_action(
     observer_xy: NDArray[np.float64], course: float, problem: PlanningProblem
 ) -> int:
-    """The action whose end point is farthest from the threat nearest to the observer now.
+    """The action whose end point is farthest from the keep-out disc nearest the observer.
 
-    Used when no action is feasible (the observer is boxed in).
+    Used when no action is feasible (the observer is boxed in: every leg enters a
+    keep-out radius). Only threats with a keep-out radius count, the nearest by its
+    edge: a potential-only threat (``keepout_km = 0``) blocks nothing, and steering
+    away from one could take the observer deeper into the disc that does.
     """
-    field: ThreatField = problem.reward.threats
+    field: ThreatField = problem.reward.threats.keepouts()
     if field.n_threats == 0:
         return int(np.argmin(np.abs(problem.actions)))
-    d_now = np.hypot(*(field.centres - observer_xy).T)
+    d_now = np.hypot(*(field.centres - observer_xy).T) - field.keepout
     nearest = field.centres[int(np.argmin(d_now))]
     new_course = wrap_angle(course + problem.actions)
     ends = observer_step(observer_xy, new_course, problem.speed, problem.dt)
@@ -505,6 +519,7 @@ class MDPStrategy:
                 self._plan = plan_targets(
                     ctx.targets, np.asarray(ctx.weights), ctx.criterion, ctx.observer_xy,
                     ctx.course, p, remaining_s=remaining_s, horizon=H, rng=rng,
+                    start_s=ctx.step * p.dt, goal_reached=ctx.goal_reached,
                 )
             else:
                 self._plan = plan(
