@@ -170,7 +170,8 @@ def run_campaign(
         Bad arguments, an unusable ``out``, or a campaign whose arrays or files would
         not fit in memory or on disk
         (:func:`~bearingsonly.montecarlo.resources.check_resources`); nothing has been
-        written.
+        written (but for ``out`` itself and its lock file when another campaign took
+        ``out`` between the first check and the lock).
     RunError
         A run failed; the runs finished before it are saved.
 
