@@ -391,3 +391,17 @@ def test_noise_drawn_with_the_rank_of_q():
     assert np.max(np.abs(off)) < 1e-12 * np.max(np.abs(noise))
     np.testing.assert_allclose(np.cov(noise.T) / np.sqrt(np.outer(np.diag(q2), np.diag(q2))),
                                q2 / np.sqrt(np.outer(np.diag(q2), np.diag(q2))), atol=0.03)
+
+
+def test_threshold_one_resamples_at_every_step():
+    # Identical particles have identical likelihoods: the weights stay equal and the
+    # effective sample size is N up to round-off (at N = 1000 it came out >= N, and a
+    # bare "ess < N" did not resample although the threshold 1 documents every step).
+    N = 1000
+    f = ParticleFilter(ConstantVelocity(DT, 1e-11), BearingSensor(SIGMA), particles=N,
+                       resampling_threshold=1.0, regularisation=0.0)
+    x = np.array([10.0, 20.0, -0.01, 0.0])
+    cloud = ParticleCloud(np.tile(x, (1, N, 1)), np.full((1, N), 1.0 / N), np.zeros(1, bool))
+    out = f.measurement_update(cloud, np.array([0.3]), np.zeros(2),
+                               rng=np.random.default_rng(0))
+    assert out.resampled.all()

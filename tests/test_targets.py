@@ -21,6 +21,7 @@ from bearingsonly.config import ScenarioError, parse_scenario
 from bearingsonly.models.observer import observer_step
 from bearingsonly.montecarlo import load_results, run_campaign, scenario_toml, summarize
 from bearingsonly.montecarlo.records import TIMING_SUMMARY_KEYS
+from bearingsonly.montecarlo.summary import Accumulator
 from bearingsonly.planning.limit import planning_limit, planning_limit_targets
 from bearingsonly.planning.mdp import (
     _leg_information,
@@ -484,3 +485,19 @@ def test_limit_of_several_targets_keeps_the_goal():
                for lim in (run_limit(free, worlds), run_limit(s, worlds))]
     # Without the goal the limit flies east, toward the targets; with it, it arrives.
     assert arrived == [False, True]
+
+
+def test_standoff_violations_count_run_steps_not_targets():
+    # One run, one step with a bearing, two targets both 0.5 km from the observer,
+    # stand-off 1 km: one run-step inside the stand-off (it counted 2, once per target).
+    C, T, K = 1, 2, 1
+    acc = Accumulator(C, K, _scenario(targets=[NEAR, FAR]).threat_field(), n_targets=T,
+                      standoff_km=1.0)
+    zeros = np.zeros
+    acc.add({"truth": np.tile([0.5, 0.0, 0.0, 0.0], (C, T, K + 1, 1)),
+             "estimate": zeros((C, T, K + 1, 4)), "pcrlb_run": np.ones((C, T, K + 1)),
+             "pcrlb_axis_run": np.ones((C, T, K + 1, 2)), "information": zeros((C, T, K + 1)),
+             "threat_cost": zeros((C, K + 1)), "observer": zeros((C, K + 1, 2)),
+             "nees": zeros((C, T, K + 1)), "plan_time_s": np.full((C, K), np.nan)})
+    case = acc.summary("t", 0, [("fixed", "ckf")])["cases"][0]
+    assert case["standoff_violations"] == 1

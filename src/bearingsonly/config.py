@@ -393,7 +393,8 @@ class FilterConfig(BaseModel):
     """
     range_min_km: _NonNegative = 0.0
     """With ``init = "bearing_range"``: a range draw at or below this is drawn again, from
-    the run's own stream (the literature's rejection of near-zero prior ranges; 0 = none).
+    the run's own stream (the literature's rejection of near-zero prior ranges; 0 = only
+    the non-positive draws).
     """
     alpha: _Positive = 1.0
     """UKF: scaled-unscented α (λ = α²(n + κ) − n)."""

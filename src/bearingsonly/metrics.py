@@ -12,7 +12,10 @@ averages over runs, and leading batch axes (cases) pass through.
   its own bound ``b_j(k)`` on its mean square error; the RMSE over the runs is then
   bounded by ``((1/M) Σ_j b_j(k)²)^{1/2}``, which is what an RMSE curve is drawn
   against (decision, docs/design.rst "The bound on every RMSE plot": the paper shows
-  "the PCRLB" without saying how per-run bounds are combined).
+  "the PCRLB" without saying how per-run bounds are combined). Strictly this holds for
+  paths fixed in advance; in closed loop each path depends on its own bearings, and
+  the per-path bound is the literature's customary reference rather than a proven
+  bound.
 * :func:`leg_threat_distance` and :func:`keepout_violations` look at the straight
   observer *legs*, not only at the step positions: a leg can pass closer to a threat
   than either end point (decision: the keep-out test is the one of

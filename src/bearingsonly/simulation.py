@@ -282,9 +282,10 @@ def _bearing_range_prior(
     ``(θ, r) -> s + r (sin θ, cos θ)``. Velocities keep the Gaussian prior.
     The range draw comes after every other draw of the run, so the other
     streams are those of the Gaussian initialisation. A draw at or below
-    ``[filter] range_min_km`` is drawn again (0: never), as the literature's
-    benchmarks do (0.6 km in Ristic et al. 2004's); a non-positive one that is
-    kept is clamped to ``σ_r / 1000``.
+    ``[filter] range_min_km`` is drawn again, as the literature's benchmarks do
+    (0.6 km in Ristic et al. 2004's); with the default 0 that rejects only the
+    non-positive draws, so the prior range is always positive. A kept draw below
+    ``σ_r / 1000`` is raised to it.
 
     Raises
     ------

@@ -37,7 +37,8 @@ def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
     Returns
     -------
     ndarray, shape (...)
-        The same angles in (-pi, pi]; ``-pi`` maps to ``+pi``.
+        The same angles in (-pi, pi]; ``-pi`` maps to ``+pi``. (Round-off aside: an
+        input a few ulp above an odd multiple of pi can come out as ``-pi``.)
 
     Examples
     --------
@@ -73,7 +74,8 @@ def bearing(target_xy: ArrayLike, observer_xy: ArrayLike) -> NDArray[np.float64]
     Returns
     -------
     ndarray, shape (...)
-        ``atan2(x_t - x_s, y_t - y_s)`` in (-pi, pi].
+        ``atan2(x_t - x_s, y_t - y_s)`` in (-pi, pi] (numpy's ``arctan2``: ``-pi``
+        for a target due south when ``x_t - x_s`` is ``-0.0``).
 
     Examples
     --------

@@ -54,7 +54,9 @@ def safe_cholesky(
 
     Falls back to a small diagonal jitter (relative to the largest variance of
     each matrix) when round-off makes a positive semi-definite matrix fail;
-    a covariance that is genuinely not positive definite is an error.
+    a covariance that is genuinely not positive definite is an error. Only the
+    matrices that fail get the jitter (found by halving the batch), so every other
+    member of a batch (another run, another component) keeps the factor it has alone.
 
     Parameters
     ----------
@@ -76,14 +78,33 @@ def safe_cholesky(
         return np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
         pass
-    scale = np.max(np.abs(np.diagonal(cov, axis1=-2, axis2=-1)), axis=-1)
-    eye = np.eye(cov.shape[-1])
+    n = cov.shape[-1]
+    return _factor_apart(np.reshape(cov, (-1, n, n))).reshape(cov.shape)
+
+
+def _factor_apart(batch: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cholesky factors of ``batch (B, n, n)``, jittering only the matrices that fail.
+
+    The batch is halved until each failing matrix is alone (LAPACK factors every
+    matrix of a batch on its own, so the others' factors are the ones the whole batch
+    would have given).
+    """
+    try:
+        return np.linalg.cholesky(batch)
+    except np.linalg.LinAlgError:
+        pass
+    if batch.shape[0] > 1:
+        half = batch.shape[0] // 2
+        return np.concatenate([_factor_apart(batch[:half]), _factor_apart(batch[half:])])
+    P = batch[0]
+    scale = np.max(np.abs(np.diagonal(P)))
+    eye = np.eye(P.shape[-1])
     for jitter in _JITTERS:
         try:
-            return np.linalg.cholesky(cov + (jitter * scale)[..., None, None] * eye)
+            return np.linalg.cholesky(P + jitter * scale * eye)[None]
         except np.linalg.LinAlgError:
             continue
-    lowest = float(np.min(np.linalg.eigvalsh(symmetrize(cov))))
+    lowest = float(np.min(np.linalg.eigvalsh(symmetrize(P))))
     raise ValueError(f"covariance is not positive definite (smallest eigenvalue {lowest:.3g})")
 
 

@@ -25,9 +25,14 @@ Decisions (not fixed by the sources)
   those of the truncated normal on it, and the rest of the state conditioned
   linearly on ``ρ`` (``x̂ + g (μ_j − r̂)``, ``P + (s_j² − σ_ρ²) g gᵀ`` with
   ``g = P h / σ_ρ²``). The mixture's moments are then those of the prior
-  truncated to ``r̂ ± 3σ_ρ`` (99.7 % of its mass). Peach weights the components
+  truncated to that interval: ``r̂ ± 3σ_ρ`` (99.7 % of its mass) when the lower
+  end is ``r̂ − 3σ_ρ``; when ``r_hi / 10`` is the lower end (a wide prior, e.g.
+  ``r̂ = 5``, ``σ_ρ = 2`` km: [1.1, 11] km, 97.3 %), the mixture's range mean
+  and spread are those of the truncated prior (5.11 and 1.86 km there), not the
+  prior's own. Peach weights the components
   equally (a log-uniform range prior); here the weights follow the Gaussian
-  range prior the scenario states, so that the filter and the bound share it.
+  range prior the scenario states, so that the filter and the bound share it (up to
+  that truncation).
   ``components = 1`` keeps the prior unsplit: the filter is then the CKF exactly.
 * Weights. ``w_j ∝ w_j N(wrap(z − ẑ_j); 0, P_zz,j)`` with each component's CKF
   predicted bearing and innovation variance, in log form (no underflow).

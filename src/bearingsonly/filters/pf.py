@@ -333,7 +333,9 @@ class ParticleFilter:
         wf = np.empty((B, N))
         ess = _reweight(xf, np.ascontiguousarray(w).reshape(B, N), np.sin(zf), np.cos(zf), sf,
                         0.5 / self.sensor.R, wf)
-        need = ess < self.resampling_threshold * N
+        # Threshold 1 resamples at every step: with equal weights the ESS is N only up
+        # to round-off, which a bare ``<`` would leave to chance.
+        need = (ess < self.resampling_threshold * N) | (self.resampling_threshold >= 1.0)
         if not need.any():
             return ParticleCloud(x, wf.reshape(w.shape), need.reshape(batch))
         rng = _require(rng)
@@ -879,8 +881,9 @@ def _reweight(
     """Normalised ``out = w exp(−ν²/2R)`` for particles ``x (B, N, n)``; returns the
     effective sample sizes ``(B,)``.
 
-    ``ν = atan2(sin z Δy − cos z Δx, cos z Δy + sin z Δx)`` is the wrapped angle from
-    the measured line of sight to the particle's (``Δ = x − s``). The exponent is
+    ``ν = atan2(sin z Δy − cos z Δx, cos z Δy + sin z Δx)`` is the wrapped innovation
+    ``z − θ(x)``, the angle from the particle's line of sight to the measured one
+    (``Δ = x − s``). The exponent is
     taken relative to its row maximum; a row whose products all underflow is redone
     in the log domain (``log w − ν²/2R``).
 

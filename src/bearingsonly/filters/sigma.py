@@ -166,7 +166,8 @@ def sigma_point_terms(
     # Bearing (2) of each point relative to the bearing of the predicted mean,
     # wrapped (points straddle ±π for a target due south). With d = x̂ − s and
     # point offset a = S ξ_i, the clockwise angle from d to d + a is
-    # atan2(d × a, d · (d + a)): already in (−π, π], one arctan2 for all points,
+    # atan2(a × d, d · (d + a)) with a × d = a_x d_y − a_y d_x: already in (−π, π], one
+    # arctan2 for all points,
     # and free of the cancellation of h(X_i) − h(x̂) for nearby points.
     d = mean[..., :2] - observer_xy
     dx, dy = d[..., 0, None], d[..., 1, None]

@@ -136,11 +136,14 @@ class Accumulator:
         if self.goal is not None:
             to_goal = observer[:, : self.arrive_step + 1] - self.goal
             self.goal_miss.append(np.hypot(to_goal[..., 0], to_goal[..., 1]).min(axis=-1))
-        if self.standoff_km > 0:  # every target, every step with a bearing
+        if self.standoff_km > 0:
+            # Run-steps (steps with a bearing) inside the stand-off of any target: a step
+            # inside two targets' counts once, as with one target.
             self.standoff_violations += np.sum(
-                rng[..., 1:] < self.standoff_km, axis=tuple(range(1, rng.ndim)))
+                np.any(rng[:, :, 1:] < self.standoff_km, axis=1), axis=-1)
         if "limit_pcrlb" in rec:
-            # Several targets: the worst target's (the limit minimises it).
+            # Several targets: the largest final bound (what planning_efficiency divides
+            # by; the limit minimises its [reward] targets criterion, weighted).
             self.limit_final.append(float(np.max(target_axis(rec, "limit_pcrlb", T, 0)[:, -1])))
             self.limit_min_range.append(float(rec["limit_min_range"]))
         self.runs += 1
