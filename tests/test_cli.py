@@ -376,6 +376,9 @@ def _truncate(path: Path) -> None:
         (lambda d: _truncate(d / "results.nc"), "results.nc cannot be read"),
         (lambda d: (d / "results.nc").write_bytes(b"not netCDF"), "results.nc cannot be read"),
         (lambda d: (d / "summary.json").write_text("{"), "summary.json cannot be read"),
+        (lambda d: (d / "summary.json").write_text("[]"), "summary.json is not a campaign"),
+        (lambda d: (d / "summary.json").write_text('{"cases": 5}'),
+         "summary.json is not a campaign"),
         (lambda d: (d / "scenario.toml").write_text("duration_s = -1\n"), "scenario.toml"),
     ],
 )

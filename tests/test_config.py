@@ -405,6 +405,12 @@ BAD_INPUTS = [
     ("standoff>range", _set("mission", {"standoff_km": 150.0}), "mission.standoff_km",
      "the observer starts within the stand-off of the target (distance 142.144 km <= 150 km)"),
     ("standoff<0", _set("mission", {"standoff_km": -1.0}), "mission.standoff_km", ">= 0"),
+    # Found by a review: each of these was a traceback (or an escape from results/).
+    ("name-dots", _set("name", ".."), "name", "not dots alone"),
+    ("preset-list", _set("planner.preset", ["paper"]), "planner.preset", "one of"),
+    ("preset-table", _set("planner.preset", {"a": 1}), "planner.preset", "one of"),
+    ("duration-overflow", lambda d: d.update(duration_s=1e308, dt_s=0.5), "duration_s",
+     "finite number of steps"),
 ]
 
 
@@ -652,3 +658,17 @@ def test_with_overrides_validates(full):
         full.with_overrides({"observer..speed": 1.0})
     with pytest.raises(ScenarioError, match="unknown key"):
         full.with_overrides({"observer.sped_km_s": 1.0})
+
+
+def test_ukf_kappa_is_checked_against_the_smallest_target_state():
+    # One static (2 states) and one moving target (4): every target has its own UKF,
+    # so kappa must be > -2. The check used 4 unless every target was static, and the
+    # run then failed with n + lambda = -1.
+    d = minimal_dict()
+    del d["target"]
+    d["targets"] = [{"motion": "static", "position_km": [10.0, 15.0]},
+                    {"motion": "constant_velocity", "position_km": [20.0, 5.0],
+                     "velocity_km_s": [-0.005, 0.0]}]
+    d["filter"] = {"name": "ukf", "kappa": -3.0, "velocity_std_km_s": 0.01}
+    with pytest.raises(ScenarioError, match=r"filter\.kappa: must be > -2"):
+        parse_scenario(d)

@@ -8,6 +8,7 @@ walks every action sequence and every cell sequence of the chain explicitly.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -168,3 +169,29 @@ def test_plan_is_deterministic_per_seed():
     a = plan(MEAN, COV, np.zeros(2), 0.0, p, remaining_s=0.0, rng=np.random.default_rng(9))
     b = plan(MEAN, COV, np.zeros(2), 0.0, p, remaining_s=0.0, rng=np.random.default_rng(9))
     np.testing.assert_array_equal(a.root_values, b.root_values)
+
+
+def test_merged_tree_never_reaches_a_node_inside_a_keep_out_radius():
+    # A merged node flies on from its representative, up to a cell diagonal from the
+    # leg that reached it; with two discs near the path, 331 nodes inside a disc were
+    # reached by feasible legs and 252 of them were dead ends (every leg out of them
+    # infeasible). Now no feasible leg leads to a node inside a disc.
+    acts = np.deg2rad(np.linspace(-60.0, 60.0, 7))
+    field = ThreatField(np.array([[4.0, 1.0], [6.0, -3.0]]), 20.0, np.array([1.5, 1.2]))
+    for lattice, horizon in ((0.0, 4), (0.75, 12)):
+        levels = build_tree(np.zeros(2), 0.0, acts, 0.1, 10.0, horizon, field,
+                            lattice_km=lattice)
+        for parent, level in itertools.pairwise(levels):
+            reached = np.unique(parent.children[parent.children >= 0])
+            gap = np.hypot(*(level.position[reached, None, :] - field.centres).transpose(
+                2, 0, 1)) - field.keepout
+            assert np.all(gap >= -1e-12)
+
+
+def test_cost_to_go_floors_the_range_as_the_stage_information():
+    # The cost-to-go value v / (σ² r³) had the 1 m constant floor, not the reward's:
+    # with a 2 km floor a node 0.1 km from a cell was valued 8000 times one 2 km away.
+    model = RewardModel(sigma=np.deg2rad(0.5), range_floor_km=2.0)
+    near, far = (terminal_reward(model, [[d, 0.0]], [[0.0, 0.0]], 0.1, 100.0)[0]
+                 for d in (0.1, 2.0))
+    assert near == far

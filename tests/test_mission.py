@@ -18,6 +18,7 @@ import pytest
 import bearingsonly as bo
 from bearingsonly.assembly import planning_problem
 from bearingsonly.config import parse_scenario
+from bearingsonly.planning.geodesic import detour_map
 from bearingsonly.planning.lattice import build_tree
 from bearingsonly.planning.mdp import mission_prune
 from bearingsonly.planning.mission import (
@@ -318,3 +319,15 @@ def test_report_and_replay_show_the_goal_and_the_arrival(mission_campaign):
     marks = [ln.get_xydata()[0].tolist() for ln in fig.axes[0].lines
              if ln.get_marker() == "o" and len(ln.get_xydata()) == 1]
     assert obs[0, first].tolist() in marks
+
+
+def test_geodesic_is_infinite_where_the_discs_cut_the_goal_off():
+    # A ring of 12 overlapping discs (radius 1.6 km on a 5 km circle) around the goal:
+    # no flyable path from outside reaches it. The distance fell back to the straight
+    # range (10 km), so the goal looked reachable; a point inside a disc still gets it.
+    ang = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    ring = ThreatField(5.0 * np.stack([np.cos(ang), np.sin(ang)], axis=-1), 20.0, 1.6)
+    d = detour_map([0.0, 0.0], ring, margin_km=0.25)
+    assert np.isinf(d.distance([10.0, 0.0]))
+    assert float(d.distance([5.0, 0.1])) == pytest.approx(np.hypot(5.0, 0.1))  # in a disc
+    assert float(d.distance([2.0, 0.0])) == pytest.approx(2.0)  # inside the ring, clear

@@ -98,7 +98,9 @@ def scenarios(draw: st.DrawFn) -> dict[str, Any]:
     gap = math.dist(target["position_km"], observer["position_km"])
     assume(gap >= 10 * MIN_SEPARATION_KM)
     data: dict[str, Any] = {
-        "name": draw(st.from_regex(r"[A-Za-z0-9_.\-]{1,20}", fullmatch=True)),
+        # Not dots alone: a name is a directory under results/.
+        "name": draw(st.from_regex(r"[A-Za-z0-9_.\-]{0,10}[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,9}",
+                                   fullmatch=True)),
         "duration_s": dt * draw(st.integers(1, 200)),
         "dt_s": dt,
         "target": target,

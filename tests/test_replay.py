@@ -104,9 +104,10 @@ def test_channel_round_trip():
     bound = np.exp(rng.uniform(-6, 3, (2, 4, 50)))  # 2.5 m .. 20 km
     back = replay.decode_channel(replay.encode_channel(bound, 10_000, log=True))
     assert np.max(np.abs(back / bound - 1.0)) <= 5.001e-5
-    # A value that does not fit int32 at the resolution is refused, not wrapped.
-    with pytest.raises(ValueError, match="out of range"):
-        replay.encode_channel([[[2.0e5]]], 10_000)
+    # A value that does not fit int32 at the resolution (2e5 km at 0.1 m: a diverged
+    # estimate) is missing, not wrapped, and does not stop the report (it raised).
+    back = replay.decode_channel(replay.encode_channel([[[1.0, 2.0e5, -3.0]]], 10_000))
+    np.testing.assert_array_equal(back, [[[1.0, np.nan, -3.0]]])
 
 
 def test_error_ellipse_hand_cases():

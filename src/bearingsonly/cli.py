@@ -7,7 +7,7 @@ Commands::
                      [--resume] [--no-report]
     bearingsonly scenarios
     bearingsonly validate FILE
-    bearingsonly reproduce [--runs 100] [--out DIR] [--workers W] [--seed S]
+    bearingsonly reproduce [--runs 100] [--out DIR] [--workers W] [--seed S] [--sweep-runs N]
     bearingsonly report RESULTS_DIR
 
 ``SCENARIO`` is a TOML path or a built-in name (``bearingsonly scenarios`` lists them).
@@ -298,8 +298,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:
         _fail(_stop_word(exc))
         return _stop_status(exc)
-    if path is not None:
-        print(path)
+    print(path)
     return 0
 
 

@@ -561,8 +561,10 @@ class PlannerConfig(BaseModel):
     @model_validator(mode="before")
     @classmethod
     def _preset_defaults(cls, data: Any) -> Any:
-        if isinstance(data, Mapping) and data.get("preset", "default") in PLANNER_PRESETS:
-            return {**PLANNER_PRESETS[data.get("preset", "default")], **data}
+        preset = data.get("preset", "default") if isinstance(data, Mapping) else None
+        # A non-string preset (a list, a table) is left to the field's own check.
+        if isinstance(preset, str) and preset in PLANNER_PRESETS:
+            return {**PLANNER_PRESETS[preset], **data}
         return data
 
     @model_validator(mode="after")
@@ -653,6 +655,11 @@ _SECTIONS: dict[str, type[BaseModel]] = {
 # --------------------------------------------------------------------------- scenario
 
 
+
+#: A scenario name: letters, digits, ``_``, ``-``, ``.``, not dots alone (it names a
+#: directory under ``results/``; ``..`` would leave it).
+_NAME_PATTERN = r"^[A-Za-z0-9_.\-]*[A-Za-z0-9_\-][A-Za-z0-9_.\-]*$"
+
 class Scenario(BaseModel):
     """A validated, immutable scenario; see the module docstring for every key.
 
@@ -663,8 +670,9 @@ class Scenario(BaseModel):
 
     model_config = _MODEL_CONFIG
 
-    name: Annotated[str, Field(strict=True, pattern=r"^[A-Za-z0-9_.\-]+$")]
-    """Scenario name; letters, digits, ``_``, ``-``, ``.``."""
+    name: Annotated[str, Field(strict=True, pattern=_NAME_PATTERN)]
+    """Scenario name; letters, digits, ``_``, ``-``, ``.`` (not dots alone: the name is
+    a directory under ``results/``)."""
     description: Annotated[str, Field(strict=True)] = ""
     """Free text, shown in reports."""
     duration_s: _Positive
@@ -734,7 +742,8 @@ class Scenario(BaseModel):
             if name in names[:i]:
                 raise _Problem(f"targets[{i}].name", f"duplicate target name {name!r}")
         all_static = all(t.motion == "static" for t in self.target_list)
-        n = 2 if all_static else 4
+        # Every target has its own filter: the smallest state (2, static) decides.
+        n = 2 if any(t.motion == "static" for t in self.target_list) else 4
         if self.filter.kappa <= -n:
             raise _Problem(
                 "filter.kappa",
@@ -1155,6 +1164,10 @@ def _whole_steps(key: str, value: float, dt: float) -> None:
     n = value / dt
     if n < 1 - _STEP_RTOL:
         raise _Problem(key, f"must be >= dt_s = {dt!r} (got {value!r})")
+    if not np.isfinite(n):
+        # value / dt overflowed (1e308 s at 0.5 s steps): round() would raise.
+        raise _Problem(key, f"must be a finite number of steps of dt_s = {dt!r} "
+                            f"(got {value!r} / {dt!r} = inf)")
     if abs(n - round(n)) > _STEP_RTOL * max(1.0, n):
         raise _Problem(
             key, f"must be a whole number of steps of dt_s = {dt!r} (got {value!r} = {n:.6g} steps)"
@@ -1248,7 +1261,8 @@ def _describe(err: Mapping[str, Any]) -> tuple[str, str]:
     if kind == "literal_error":
         return key, f"must be one of {ctx.get('expected')} (got {_show(value)})"
     if kind == "string_pattern_mismatch":
-        return key, f"must use only letters, digits, '_', '-', '.' (got {_show(value)})"
+        alone = ", and not dots alone" if key == "name" else ""
+        return key, f"must use only letters, digits, '_', '-', '.'{alone} (got {_show(value)})"
     msg = str(err.get("msg", kind))
     msg = msg.removeprefix("Value error, ")
     return key, msg

@@ -24,8 +24,10 @@ world's draws). A channel is stored as integers ``q = round(f(v) × quanta)``, w
 resolution), differenced along the steps (``q[0], q[1] − q[0], ...``: smooth paths give
 small numbers), zigzag-mapped to unsigned (``2d`` for ``d ≥ 0``, ``−2d − 1`` below), laid
 out as four byte planes (all lowest bytes first: the high planes are nearly all zero),
-compressed with zlib and base64-encoded. Non-finite values (the bearing of step 0) are 0
-in ``q`` and flagged in a separate zlib-compressed byte mask. The browser inflates them
+compressed with zlib and base64-encoded. Non-finite values (the bearing of step 0), and
+values beyond what ``q`` holds (``|q| ≥ 2³⁰``: 107,374 km at the positions' resolution,
+e.g. a diverged estimate), are 0 in ``q`` and flagged in a separate zlib-compressed byte
+mask, so that no value stops a report. The browser inflates them
 with its built-in ``DecompressionStream`` (Chromium 80, Firefox 113, Safari 16.4 and
 later); :func:`decode_channel` is the reference decoder. Resolution (:data:`CHANNELS`):
 0.1 m for positions, 1e-4 rad for the course and the ellipse's orientation, 1e-5 rad for
@@ -172,7 +174,8 @@ def encode_channel(values: ArrayLike, quanta: int, log: bool = False) -> dict[st
     Parameters
     ----------
     values : array_like, shape (C, R, K+1)
-        Values in the channel's unit; non-finite entries are flagged as missing.
+        Values in the channel's unit; non-finite entries, and those beyond the int32
+        range at this resolution, are flagged as missing.
     quanta : int
         Integer steps per unit of ``f(v)``.
     log : bool
@@ -183,11 +186,6 @@ def encode_channel(values: ArrayLike, quanta: int, log: bool = False) -> dict[st
     dict
         ``{"shape", "quanta", "log", "data"}`` and, when some value is missing,
         ``"missing"`` (base64 of the zlib-compressed uint8 mask, 1 = missing).
-
-    Raises
-    ------
-    ValueError
-        When a value does not fit the int32 range at this resolution.
     """
     v = np.asarray(values, dtype=float)
     bad = ~np.isfinite(v)
@@ -195,9 +193,12 @@ def encode_channel(values: ArrayLike, quanta: int, log: bool = False) -> dict[st
     if log:
         f = np.log(np.maximum(f, _LOG_FLOOR))
     q = np.rint(f * quanta)
-    # Differences of values below 2**30 in magnitude fit int32, their zigzag uint32.
-    if q.size and float(np.max(np.abs(q))) >= 2.0**30:
-        raise ValueError(f"value out of range for {quanta} quanta per unit")
+    # Differences of values below 2**30 in magnitude fit int32, their zigzag uint32; a
+    # value beyond (a diverged estimate) is missing rather than wrapped.
+    far = np.abs(q) >= 2.0**30
+    if far.any():
+        bad = bad | far
+        q = np.where(far, 0.0, q)
     d = np.diff(q.astype(np.int64), axis=-1, prepend=0)
     zigzag = ((d << 1) ^ (d >> 63)).astype("<u4")
     planes = zigzag.view(np.uint8).reshape(-1, 4).T  # plane b holds byte b of every value

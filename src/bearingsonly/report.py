@@ -224,6 +224,8 @@ def load_campaign(out_dir: str | Path) -> Campaign:
         summary = json.loads((d / _SUMMARY).read_text(encoding="utf-8"))
     except (OSError, UnicodeError, ValueError) as exc:
         raise CampaignDirError(d, f"{_SUMMARY} cannot be read: {exc}") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("cases"), list):
+        raise CampaignDirError(d, f"{_SUMMARY} is not a campaign summary (no list of cases)")
     try:
         with xr.open_dataset(d / _RESULTS) as ds:
             data = ds.load()

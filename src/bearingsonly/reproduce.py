@@ -183,7 +183,7 @@ def reproduce(
     seed : int
         Root seed of every campaign.
     scenarios : iterable of str, optional
-        Built-in scenario names (default :data:`SCENARIOS`, all eight).
+        Built-in scenario names (default :data:`SCENARIOS`, all nine).
     resume : bool
         Continue the campaigns already in ``out`` (module notes); False makes an
         existing campaign directory an error.

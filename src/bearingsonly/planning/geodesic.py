@@ -108,8 +108,16 @@ def _query(
             if _clear(px[m], py[m], vx[v], vy[v], cx, cy, r2):
                 best = cost[v]
                 break
-        # A point no vertex is visible from (inside a disc) falls back to the range.
-        out[m] = best if best < np.inf else direct
+        if best == np.inf:
+            # A point that sees a vertex, but only vertices cut off from the goal, is
+            # cut off too (inf); one that sees no vertex at all (inside a disc) falls
+            # back to the range.
+            best = direct
+            for v in range(V):
+                if _clear(px[m], py[m], vx[v], vy[v], cx, cy, r2):
+                    best = np.inf
+                    break
+        out[m] = best
 
 
 @njit(cache=True, nogil=True)
@@ -175,7 +183,9 @@ class DetourMap:
         """Geodesic distance (km) of ``points (..., 2)`` to the goal, shape ``(...)``.
 
         Equal to the straight-line range where the segment to the goal enters no
-        disc; never shorter than it.
+        disc; never shorter than it; ``inf`` where the discs cut the point off from
+        the goal (every vertex it sees is cut off); the straight-line range for a point
+        inside a disc (it sees no vertex).
         """
         p = np.asarray(points, dtype=float)
         flat = p.reshape(-1, 2)

@@ -8,12 +8,14 @@ falls in the same ``lattice_km`` cell and whose course falls in the same
 and node merging"); the lattice is anchored at the root and aligned with its
 course, so a plan does not change when the whole scene is shifted or rotated.
 The representative of a merged node is the first child that reached it (a
-deterministic choice). With
+deterministic choice); a leg whose child's representative lies inside a keep-out
+radius is infeasible, like one that enters it. With
 ``lattice_km = 0`` nothing merges and the tree is exact.
 
 Courses are an exact lattice already when the action set is evenly spread
 (course = initial course + multiples of the action spacing), so merging only ever
-moves positions, by at most half a cell diagonal.
+moves positions: by up to a cell diagonal at each merge (the representative is
+anywhere in its cell), and the moves add up along a path.
 """
 
 from __future__ import annotations
@@ -124,22 +126,33 @@ def build_tree(
     rotation = np.array([[c, -s], [s, c]])
     # Only keep-out radii within reach of the horizon can make a leg infeasible.
     near = threats.nearby(root, horizon * speed * dt).keepouts()
+    positions = [level.position @ rotation.T + root for level in free]
     levels = []
-    for level in free:
-        pos = level.position @ rotation.T + root
+    for t, level in enumerate(free):
+        pos = positions[t]
         crs = wrap_angle(level.course + course)
         children = level.children
         if near.n_threats and children.size:
             # A leg can only enter a radius whose circle its start is within one leg
-            # of; the exact segment test runs on those nodes only.
+            # of (a merged child's representative: one leg and a cell diagonal); the
+            # exact tests run on those nodes only.
+            reach = speed * dt + (np.sqrt(2.0) * lattice_km if lattice_km > 0 else 0.0)
             d2 = ((pos[:, None, :] - near.centres[None, :, :]) ** 2).sum(axis=-1)
-            close = np.flatnonzero(np.any(d2 < (near.keepout + speed * dt) ** 2, axis=1))
+            close = np.flatnonzero(np.any(d2 < (near.keepout + reach) ** 2, axis=1))
             if close.size:
                 ends = observer_step(
                     pos[close, None, :], crs[close, None] + np.asarray(actions)[None, :],
                     speed, dt,
                 )
                 clear = leg_feasible(pos[close, None, :], ends, near)
+                if lattice_km > 0:
+                    # A merged child flies on from its representative, which can lie
+                    # up to a cell diagonal from this leg's end, inside a disc the leg
+                    # itself misses: every leg out of it would be infeasible, a dead
+                    # end reached by a feasible leg. Such a child is not reachable.
+                    rep = positions[t + 1][children[close]]
+                    gap2 = ((rep[..., None, :] - near.centres) ** 2).sum(axis=-1)
+                    clear &= ~np.any(gap2 < near.keepout**2, axis=-1)
                 children = children.copy()
                 children[close] = np.where(clear, children[close], -1)
         levels.append(Level(pos, crs, children))

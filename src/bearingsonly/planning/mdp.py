@@ -58,7 +58,7 @@ from bearingsonly.planning.mission import (
 )
 from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
-from bearingsonly.rewards.information import RANGE_FLOOR_KM, RewardModel, leg_threat_cost
+from bearingsonly.rewards.information import RewardModel, leg_threat_cost
 from bearingsonly.threats import ThreatField
 from bearingsonly.units import wrap_angle
 
@@ -495,7 +495,7 @@ def terminal_values(
             cost_to_go_terminal(
                 np.ascontiguousarray(level.position), np.ascontiguousarray(xy),
                 problem.reward.information_coefficient * problem.speed * float(remaining_s),
-                RANGE_FLOOR_KM**2, out,
+                problem.reward.range_floor_km**2, out,
             )
             return out
         return problem.reward.cost_to_go(

@@ -471,7 +471,8 @@ def information_rate_perpendicular(
     Returns
     -------
     ndarray, shape (...)
-        Rate (angle-unit^-1 km^-2 s^-1), range floored at ``RANGE_FLOOR_KM``.
+        Rate (angle-unit^-1 km^-2 s^-1), range floored at the model's
+        ``range_floor_km`` (the floor of the stage information (19)).
     """
     t = np.asarray(target_xy, dtype=float)
     o = np.asarray(observer_xy, dtype=float)
@@ -482,7 +483,7 @@ def information_rate_perpendicular(
     dx *= dx
     dy *= dy
     dx += dy
-    r2 = np.maximum(dx, RANGE_FLOOR_KM**2)
+    r2 = np.maximum(dx, model.range_floor_km**2)
     return model.information_coefficient * speed / (r2 * np.sqrt(r2))
 
 
