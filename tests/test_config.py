@@ -672,3 +672,19 @@ def test_ukf_kappa_is_checked_against_the_smallest_target_state():
     d["filter"] = {"name": "ukf", "kappa": -3.0, "velocity_std_km_s": 0.01}
     with pytest.raises(ScenarioError, match=r"filter\.kappa: must be > -2"):
         parse_scenario(d)
+
+
+def test_overriding_the_preset_or_the_step_fills_in_its_defaults_again():
+    # with_overrides kept the keys the old preset and dt_s had filled in: a scenario
+    # overridden to preset = "paper" flew the default planner (40 s, "closing", exact
+    # tree), and dt_s = 5 kept a 40 s horizon (8 steps instead of the default 4).
+    s = parse_scenario(minimal_dict())
+    in_file = parse_scenario({**minimal_dict(), "planner": {"preset": "paper"}}).planner
+    assert s.with_overrides({"planner.preset": "paper"}).planner == in_file
+    assert s.with_overrides({"planner.preset": "paper"}).with_overrides(
+        {"planner.preset": "default"}).planner == s.planner
+    p = s.with_overrides({"dt_s": 5.0}).planner
+    assert (p.horizon_s, p.replan_every_s) == (20.0, 5.0)
+    # A key the file gives and no preset fills in stays.
+    given = parse_scenario({**minimal_dict(), "planner": {"grid_points": 16}})
+    assert given.with_overrides({"planner.preset": "paper"}).planner.grid_points == 16

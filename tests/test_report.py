@@ -272,3 +272,19 @@ def test_report_of_one_case_static_target_without_threats(tmp_path):
     assert page.count('src="data:image/png;base64,') == 5
     assert "beats" not in page and "Keep-out violations" not in page
     assert "S-shape indicator, mdp × ckf:" in page
+
+
+def test_comparison_campaign_skips_campaigns_of_several_targets():
+    # Without scenario4, the comparison figures took the first campaign of several cases,
+    # three_targets among them, and plot_rmse failed on its (target, step) curves.
+    from types import SimpleNamespace
+
+    import xarray as xr
+
+    from bearingsonly.report import _comparison_campaign
+
+    multi = SimpleNamespace(name="three_targets",
+                            dataset=xr.Dataset(coords={"case": [0, 1], "target": [0, 1, 2]}))
+    single = SimpleNamespace(name="scenario6", dataset=xr.Dataset(coords={"case": [0, 1]}))
+    assert _comparison_campaign([multi, single]) is single
+    assert _comparison_campaign([multi]) is None

@@ -9,7 +9,7 @@ import pytest
 
 from bearingsonly import cli
 from bearingsonly.config import parse_scenario
-from bearingsonly.montecarlo import CampaignError, run_campaign, run_one
+from bearingsonly.montecarlo import CampaignError, campaign, run_campaign, run_one
 from bearingsonly.montecarlo.resources import (
     BASE_PROCESS_BYTES,
     PLANNER_BYTES,
@@ -18,6 +18,7 @@ from bearingsonly.montecarlo.resources import (
     check_run_fits,
     estimate_footprint,
     record_bytes,
+    solver_bytes,
 )
 
 GiB = 2**30
@@ -143,3 +144,41 @@ def test_estimate_is_exact_arithmetic():
     f = estimate_footprint(s, 4, 1, 1)
     assert (f.run_memory, f.memory, f.disk) == (run, parent + run, 8 * rec + 21 * 48)
     assert np.isclose(f.memory / 2**20, 2 * 256 + 64, rtol=0.01)  # ~576 MiB: the bases
+
+
+def test_a_tree_or_cloud_that_cannot_fit_names_its_key():
+    # The estimate counted a fixed 64 MiB for the planner and the filter, whatever their
+    # size: a 12-step exact tree (7^12 leaves, ~1.6e10 nodes of 32 cells) or 10^9
+    # particles passed the check and the first run ran out of memory.
+    s = scenario_of(1800.0)
+    assert solver_bytes(s)[0] < PLANNER_BYTES  # the default planner: the allowance holds
+    tree = s.with_overrides({"planner.horizon_s": 120.0, "planner.replan_every_s": 120.0})
+    nodes = sum(7**t for t in range(13))
+    assert solver_bytes(tree) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 2000 * 13 * 4 * 8,
+                                  "planner.horizon_s")
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(tree, memory=24 * GiB)
+    assert err.value.key == "planner.horizon_s" and "planner's tree" in err.value.reason
+    cloud = s.with_overrides({"filter.particles": 10**9})
+    assert solver_bytes(cloud) == (6 * 10**9 * 4 * 8, "filter.particles")
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(cloud, memory=24 * GiB)
+    assert err.value.key == "filter.particles"
+    # The paper's merged 12-step tree (35,158 nodes measured) stays within the allowance.
+    assert solver_bytes(s.with_overrides({"planner.preset": "paper"}))[0] < PLANNER_BYTES
+
+
+def test_a_resume_counts_only_the_workers_it_will_start(tmp_path, monkeypatch):
+    s = scenario_of(30.0)
+    run_campaign(s, runs=2, cases=[("fixed", "ckf")], workers=1, out=tmp_path / "c")
+    seen = []
+
+    def spy(scenario, runs, n_cases, workers, out, **kw):
+        seen.append((runs, workers, kw["existing_runs"]))
+        return check_resources(scenario, runs, n_cases, workers, out, **kw)
+
+    monkeypatch.setattr(campaign, "check_resources", spy)
+    # 2 of 3 runs are done: one run is left, flown serially; 32 workers were charged.
+    run_campaign(s, runs=3, cases=[("fixed", "ckf")], workers=32, out=tmp_path / "c",
+                 resume=True)
+    assert seen == [(3, 1, 2)]

@@ -197,10 +197,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out is not None else default_out_dir(scenario)
         check_out_dir(out, scenario, seed, cases, args.resume)
         local = args.scheduler is None
-        check_resources(
+        existing = count_run_files(out) if args.resume else 0
+        check_resources(  # workers start for the runs left to do only
             scenario, runs, len(cases),
-            min(workers or len(os.sched_getaffinity(0)), runs) if local else 1, out,
-            existing_runs=count_run_files(out) if args.resume else 0, local=local,
+            min(workers or len(os.sched_getaffinity(0)), max(runs - existing, 1))
+            if local else 1, out, existing_runs=existing, local=local,
         )
     except ScenarioError as exc:
         return _fail(str(exc))

@@ -1030,7 +1030,9 @@ class Scenario(BaseModel):
     # ---- derivation
 
     def to_dict(self) -> dict[str, Any]:
-        """The keys that were given (defaults left out), as ``parse_scenario`` accepts them."""
+        """The keys that were given, as ``parse_scenario`` accepts them: the other defaults
+        are left out, but not the planner keys the preset and ``dt_s`` filled in
+        (``horizon_s``, ``replan_every_s`` and the preset's keys), which count as given."""
         return self.model_dump(exclude_unset=True)
 
     def with_overrides(
@@ -1047,6 +1049,12 @@ class Scenario(BaseModel):
         **kwargs
             The same with ``__`` for the dots: ``observer__speed_km_s=0.2``.
 
+        A change of ``planner.preset``, of the whole ``planner`` or of ``dt_s`` first
+        drops the planner keys equal to what the current preset and ``dt_s`` filled in,
+        so that the new preset (or step) fills them in again: overriding ``planner.preset
+        = "paper"`` gives the paper's planner, as writing it in the file does. (A key the
+        file gave equal to its filled-in value is dropped as well.)
+
         Raises
         ------
         ScenarioError
@@ -1055,9 +1063,28 @@ class Scenario(BaseModel):
         changes = dict(overrides or {})
         changes.update({k.replace("__", "."): v for k, v in kwargs.items()})
         data = self.to_dict()
+        if any(p in ("dt_s", "planner", "planner.preset") for p in changes):
+            data = self._without_filled_planner_keys(data)
         for path, value in changes.items():
             _set_path(data, path, value)
         return parse_scenario(data, source=f"{self.name} (overridden)")
+
+    def _without_filled_planner_keys(self, data: dict[str, Any]) -> dict[str, Any]:
+        """``data`` without the planner keys equal to the ones its preset and dt filled in."""
+        planner = data.get("planner")
+        if not isinstance(planner, dict):
+            return data
+        filled = dict(PLANNER_PRESETS[self.planner.preset])
+        if self.planner.preset == "default":
+            filled.update(horizon_s=DEFAULT_HORIZON_STEPS * float(self.dt_s),
+                          replan_every_s=float(self.dt_s))
+        kept = {k: v for k, v in planner.items()
+                if not (k in filled and _as_value(v) == _as_value(filled[k]))}
+        return {**data, "planner": kept}
+
+
+def _as_value(v: Any) -> Any:
+    return tuple(v) if isinstance(v, (list, tuple)) else v
 
 
 def _required_s(scenario: Scenario) -> float:

@@ -842,13 +842,14 @@ def write_report(out_dir: str | Path) -> Path:
 
 
 def _comparison_campaign(campaigns: Sequence[Campaign]) -> Campaign | None:
-    """scenario4 if present, else the first campaign with several strategies or filters."""
+    """scenario4 if present, else the first one-target campaign with several strategies or
+    filters (the comparison figures draw one target's curves)."""
     for c in campaigns:
         if c.name == "scenario4":
             return c
     for c in campaigns:
         ds = c.dataset
-        if ds.sizes["case"] >= 2:
+        if ds.sizes["case"] >= 2 and ds.sizes.get("target", 1) == 1:
             return c
     return None
 

@@ -203,9 +203,12 @@ def run_campaign(
         workers = _check_int("workers", workers, 1)
     out = Path(out) if out is not None else default_out_dir(scenario)
     check_out_dir(out, scenario, seed, cases, resume)
+    existing = count_run_files(out) if resume else 0
+    # Workers start for the runs left to do only (serially when one is left).
     check_resources(
-        scenario, runs, len(cases), 1 if workers is None else min(workers, runs), out,
-        existing_runs=count_run_files(out) if resume else 0, local=scheduler is None,
+        scenario, runs, len(cases),
+        1 if workers is None else min(workers, max(runs - existing, 1)), out,
+        existing_runs=existing, local=scheduler is None,
     )
     client = executors.connect(scheduler) if scheduler is not None else None  # before any write
     try:

@@ -52,6 +52,7 @@ __all__ = [
     "check_resources",
     "estimate_footprint",
     "record_bytes",
+    "solver_bytes",
 ]
 
 #: Working arrays of one run of one case, per step (774 B measured, see module notes).
@@ -62,6 +63,41 @@ PLANNER_BYTES = 64 * 2**20
 
 #: An interpreter with numpy, scipy and numba loaded (~150 MiB resident, measured).
 BASE_PROCESS_BYTES = 256 * 2**20
+
+
+def solver_bytes(scenario: Scenario) -> tuple[int, str]:
+    """Working memory (bytes) of one run's planner and filter beyond the fixed allowance,
+    and the key that sizes it.
+
+    The MDP's tree holds, per node, its values over the ``grid_points`` cells (the
+    value and the expected value, float64), its children and position: an exact tree
+    (``lattice_km = 0``) has ``Σ_t A^t`` nodes, a merged one at most the lattice cells
+    the horizon reaches times the distinct courses, per level (about twice the 35,158
+    nodes of the paper's 12-step tree on a 0.75 km lattice); its quantization holds
+    ``samples`` trajectories of ``H + 1`` states (three arrays). The particle filter
+    holds ``particles × n`` float64 in about six arrays (the cloud, its propagation,
+    its resampling, weights). Counted whatever the strategies and filter, so that no
+    case of the scenario can run out of memory unannounced.
+    """
+    p, f = scenario.planner, scenario.filter
+    A, H, N = scenario.observer.actions, scenario.horizon_steps, p.grid_points
+    n = 2 if scenario.is_static else 4
+    leg = scenario.observer.speed_km_s * scenario.dt_s
+    # Distinct courses: multiples of the action spacing (or the lattice's bins).
+    acts = np.sort(scenario.actions_rad())
+    spacing = float(np.min(np.diff(acts))) if A > 1 else 2.0 * np.pi
+    bins = min(math.ceil(2.0 * np.pi / spacing - 1e-9), math.ceil(360.0 / p.lattice_deg))
+    nodes = 0
+    for t in range(H + 1):
+        level = A**t
+        if p.lattice_km > 0:
+            cells = math.pi * (t * leg / p.lattice_km + 1.0) ** 2
+            level = min(level, math.ceil(cells) * bins)
+        nodes += level
+    planner = nodes * (2 * N * 8 + A * 8 + 3 * 8) + 3 * p.samples * (H + 1) * n * 8
+    particles = 6 * f.particles * n * 8
+    return (planner, "planner.horizon_s") if planner >= particles else (
+        particles, "filter.particles")
 
 
 @dataclass(frozen=True)
@@ -137,7 +173,8 @@ def estimate_footprint(
     """
     steps = scenario.steps + 1
     record = record_bytes(scenario, n_cases)
-    run = BASE_PROCESS_BYTES + PLANNER_BYTES + steps * RUN_BYTES_PER_STEP + record
+    run = (BASE_PROCESS_BYTES + max(PLANNER_BYTES, solver_bytes(scenario)[0])
+           + steps * RUN_BYTES_PER_STEP + record)
     in_flight = 2 * max(workers, 1) * record
     block = 2 * min(runs, BLOCK) * record
     summary = n_cases * steps * 6 * 8 + runs * n_cases * scenario.steps * 8
@@ -188,10 +225,22 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
     Raises
     ------
     CampaignError
-        ``key = "duration_s"``.
+        ``key = "duration_s"``, or ``"planner.horizon_s"`` / ``"filter.particles"`` when
+        the planner's tree or the particle cloud is what does not fit
+        (:func:`solver_bytes`).
     """
     need = estimate_footprint(scenario, 1, 1).run_memory
     have = available_memory() if memory is None else memory
+    solver, key = solver_bytes(scenario)
+    if need > have and solver > PLANNER_BYTES and BASE_PROCESS_BYTES + solver > have // 2:
+        # The planner's tree or the particle cloud, not the steps, is what does not fit.
+        what = ("the planner's tree and samples" if key == "planner.horizon_s"
+                else "the particle filter's cloud")
+        raise CampaignError(
+            key,
+            f"one run needs about {_size(need)} of memory ({what}: about {_size(solver)}), "
+            f"more than the {_size(have)} available",
+        )
     if need > have:
         per_step = RUN_BYTES_PER_STEP + record_bytes(scenario) / (scenario.steps + 1)
         most = max(int((have - BASE_PROCESS_BYTES - PLANNER_BYTES) / per_step) - 1, 0)
