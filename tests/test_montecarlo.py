@@ -296,6 +296,7 @@ def test_results_layout(scenario, serial):
         assert ds.attrs["seed"] == 11
         assert ds.attrs["scenario_sha256"] == scenario_hash(scenario)
         assert "deg" in ds.attrs["reward_unit_system"]
+        assert ds.attrs["reward_name"] == "information"  # what `information` holds
         assert ds.attrs["planner_terminal"] == "closing"
         # The cases fly the same truth in every run (shared draws).
         np.testing.assert_array_equal(ds["truth"][0].values, ds["truth"][1].values)

@@ -137,7 +137,8 @@ def test_report_is_complete_and_self_contained(written, campaign_dir, scenario):
     for case in summary["cases"]:
         assert f"{case['final_rmse_km']:.4g}" in page
     for title in ("final RMSE", "final PCRLB", "min threat distance", "keep-out violations",
-                  "mean NEES", "median planning time", "Fisher information"):
+                  "mean NEES", "median planning time", "information term of the reward",
+                  "Accumulated information (19) (deg⁻¹ km⁻²)"):
         assert title in page
     # Atomic writes leave no temporary files behind.
     assert not list(campaign_dir.glob(".*.tmp"))
@@ -288,3 +289,20 @@ def test_comparison_campaign_skips_campaigns_of_several_targets():
     single = SimpleNamespace(name="scenario6", dataset=xr.Dataset(coords={"case": [0, 1]}))
     assert _comparison_campaign([multi, single]) is single
     assert _comparison_campaign([multi]) is None
+
+
+def test_information_is_labelled_by_the_reward_that_computed_it():
+    # With [reward] name = "logdet" the information variable holds log-det gains (nats),
+    # and every label called it the Fisher information (19).
+    import xarray as xr
+
+    from bearingsonly import plots
+
+    info = xr.Dataset(attrs={"reward_name": "information", "reward_angle_unit": "deg"})
+    logdet = xr.Dataset(attrs={"reward_name": "logdet"})
+    old = xr.Dataset(attrs={"reward_angle_unit": "rad"})  # written before reward_name
+    assert plots.information_label({"a": info}) == "information (19) (deg⁻¹ km⁻²)"
+    assert plots.information_label({"a": old}) == "information (19) (rad⁻¹ km⁻²)"
+    assert plots.information_label({"a": logdet}) == "log-det information gain (nats)"
+    assert plots.information_label({"a": info, "b": logdet}) == (
+        "information term of each reward")

@@ -62,6 +62,7 @@ __all__ = [
     "TRUTH_COLOUR",
     "case_index",
     "case_label",
+    "information_label",
     "plot_bound_ratio",
     "plot_fisher_information",
     "plot_nees",
@@ -474,14 +475,28 @@ def plot_fisher_information(datasets: Mapping[str, xr.Dataset]) -> Figure:
         acc = info.cumsum("step").mean("run").values
         ax.plot(_minutes(ds), _positive(acc), color=_colour(SCENARIO_COLOURS, name, k), lw=1.6,
                 label=f"{name} ({case_label(ds, c)})")
-    unit = _reward_angle_unit(datasets)
     ax.set_yscale("log")
     ax.set_xlabel("time (min)")
-    ax.set_ylabel(f"accumulated information (19) ({unit}⁻¹ km⁻²)")
+    ax.set_ylabel(f"accumulated {information_label(datasets)}")
     ax.set_title("Fisher information of the scenarios (mean over runs)")
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     return fig
+
+
+def information_label(datasets: Mapping[str, xr.Dataset]) -> str:
+    """What the ``information`` variable of these campaigns holds, with its unit.
+
+    The stage reward's information term: (19) with ``[reward] name = "information"``
+    (files written before ``reward_name`` existed), the log-det gain of the bearings
+    (nats) with ``"logdet"``.
+    """
+    names = {str(ds.attrs.get("reward_name", "information")) for ds in datasets.values()}
+    if names == {"information"}:
+        return f"information (19) ({_reward_angle_unit(datasets)}⁻¹ km⁻²)"
+    if names == {"logdet"}:
+        return "log-det information gain (nats)"
+    return "information term of each reward"
 
 
 def _reward_angle_unit(datasets: Mapping[str, xr.Dataset]) -> str:

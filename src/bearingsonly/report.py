@@ -490,8 +490,8 @@ def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
     ))
     plan.append((
         "fisher_information", "12",
-        f"Accumulated Fisher information (19) along the observer path in {name}, {label}, "
-        f"mean over {runs} runs; this scenario's curve of paper figure 12.",
+        f"Accumulated {plots.information_label({name: ds})} along the observer path in "
+        f"{name}, {label}, mean over {runs} runs; this scenario's curve of paper figure 12.",
         lambda: plots.plot_fisher_information({name: ds}),
     ))
     return plan
@@ -541,8 +541,8 @@ def _multi_target_plan(
              "band of one step (grey) and of every step at once (dashed).",
              lambda v=view: plots.plot_nees(v)),
             (f"fisher_information_{tname}", "",
-             f"Accumulated Fisher information (19) of {who} along the observer path, "
-             f"{label}, mean over {runs} runs.",
+             f"Accumulated {plots.information_label({who: view})} of {who} along the "
+             f"observer path, {label}, mean over {runs} runs.",
              lambda v=view, n=f"{name}/{tname}": plots.plot_fisher_information({n: v})),
         ]
     return plan
@@ -609,7 +609,7 @@ _SUMMARY_FIELDS = (
     ("final_range_median_km", "final range, median", "km"),
     ("min_range_median_km", "closest range, median", "km"),
     ("diverged_runs", "diverged runs", ""),
-    ("fisher_information", "Fisher information (19)", ""),
+    ("fisher_information", "information term of the reward ((19) or log-det gain)", ""),
     ("threat_cost", "threat cost", ""),
     ("min_threat_distance_km", "min threat distance", "km"),
     ("keepout_violations", "keep-out violations", ""),
@@ -908,7 +908,8 @@ def make_index_figures(
         allds = {k: v for c in campaigns for k, v in _target_views(c).items()}
         plan.append((
             "fisher_information", "12",
-            "Accumulated Fisher information (19) of every scenario (MDP × CKF), mean over runs.",
+            f"Accumulated {plots.information_label(allds)} of every scenario (MDP × CKF), "
+            "mean over runs.",
             lambda: plots.plot_fisher_information(allds),
         ))
     limited = {c.name: c.summary for c in campaigns if c.summary.get("limit_final_pcrlb_km")}

@@ -62,6 +62,7 @@ def _dataset_attrs(scenario: Scenario, seed: int, runs: int) -> dict[str, Any]:
         "target_motion": ",".join(t.motion for t in scenario.target_list),
         "sigma_deg": scenario.sensor.sigma_deg,
         "observer_speed_km_s": scenario.observer.speed_km_s,
+        "reward_name": scenario.reward.name,
         "reward_unit_system": reward.unit_system,
         "reward_angle_unit": scenario.reward.angle_unit,
         "reward_epsilon": scenario.reward.epsilon,

@@ -83,7 +83,8 @@ RUN_VARIABLES: dict[str, _Var] = {
     ),
     "action": _Var(("step",), "i4", "action index of the leg ending at the step; -1 at 0", "1"),
     "information": _Var(
-        ("step",), "f8", "information (19) of the leg ending at the step; NaN at 0", "reward",
+        ("step",), "f8", "information term of the reward (19), or the log-det gain with reward "
+        "logdet, of the leg ending at the step; NaN at 0", "reward",
         per_target=True),
     "threat_cost": _Var(
         ("step",), "f8", "threat cost eps*int V of the leg ending at the step; NaN at 0",

@@ -268,8 +268,9 @@ def summarize(dataset: Any, scenario: Scenario) -> dict[str, Any]:
         "cases": [...]}``; each case holds ``strategy``,
         ``filter``, ``final_rmse_km`` (33) at the last step, ``mean_rmse_km`` (mean of (33)
         over steps 0..K), ``final_rmse_x_km``, ``final_rmse_y_km``, ``final_pcrlb_km``
-        (:func:`bearingsonly.metrics.rms_bound`), ``fisher_information`` (accumulated
-        (19), mean over runs), ``threat_cost`` (ε∫V, mean over runs),
+        (:func:`bearingsonly.metrics.rms_bound`), ``fisher_information`` (the reward's
+        information term accumulated, mean over runs: (19), or the log-det gain in
+        nats with ``[reward] name = "logdet"``), ``threat_cost`` (ε∫V, mean over runs),
         ``min_threat_distance_km`` (legs, all runs; ``null`` without threats),
         ``keepout_violations`` (violating run-steps), ``nees_mean`` (runs and steps
         1..K), ``plan_time_ms_median`` (``null`` when nothing planned),
