@@ -306,3 +306,12 @@ def test_information_is_labelled_by_the_reward_that_computed_it():
     assert plots.information_label({"a": logdet}) == "log-det information gain (nats)"
     assert plots.information_label({"a": info, "b": logdet}) == (
         "information term of each reward")
+
+
+def test_summary_table_shows_each_target_on_its_own_line():
+    # The multi-target "targets" column printed the list's Python repr, floats unrounded.
+    from bearingsonly.report import _cell
+
+    cell = _cell([{"name": "near", "final_rmse_km": 0.026391234},
+                  {"name": "far<", "final_rmse_km": 0.0611}])
+    assert cell == "name near, final_rmse_km 0.02639<br>name far&lt;, final_rmse_km 0.0611"

@@ -634,6 +634,10 @@ def _cell(v: Any) -> str:
         return str(v)
     if isinstance(v, float):
         return "n/a" if not math.isfinite(v) else f"{v:.4g}"
+    if isinstance(v, list | tuple) and v and all(isinstance(t, Mapping) for t in v):
+        # Several targets' entries (summary "targets"): one line each, numbers rounded.
+        return "<br>".join(
+            ", ".join(f"{_esc(k)} {_cell(x)}" for k, x in t.items()) for t in v)
     return _esc(v)
 
 
