@@ -56,7 +56,7 @@ from bearingsonly.montecarlo import (
     default_out_dir,
     run_campaign,
 )
-from bearingsonly.montecarlo.resources import check_run_fits
+from bearingsonly.montecarlo.resources import check_run_fits, starting_workers
 from bearingsonly.montecarlo.store import count_run_files
 from bearingsonly.planning.strategies import REFERENCE_STRATEGIES, STRATEGIES
 from bearingsonly.scenarios import list_scenarios, resolve_scenario
@@ -198,9 +198,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_out_dir(out, scenario, seed, cases, args.resume)
         local = args.scheduler is None
         existing = count_run_files(out) if args.resume else 0
-        check_resources(  # workers start for the runs left to do only
+        check_resources(
             scenario, runs, len(cases),
-            min(workers or len(os.sched_getaffinity(0)), max(runs - existing, 1))
+            starting_workers(workers or len(os.sched_getaffinity(0)), runs, existing)
             if local else 1, out, existing_runs=existing, local=local,
         )
     except ScenarioError as exc:

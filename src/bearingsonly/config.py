@@ -654,11 +654,15 @@ _SECTIONS: dict[str, type[BaseModel]] = {
 
 # --------------------------------------------------------------------------- scenario
 
-
-
 #: A scenario name: letters, digits, ``_``, ``-``, ``.``, not dots alone (it names a
 #: directory under ``results/``; ``..`` would leave it).
 _NAME_PATTERN = r"^[A-Za-z0-9_.\-]*[A-Za-z0-9_\-][A-Za-z0-9_.\-]*$"
+
+
+def _step_defaults(dt: float) -> dict[str, float]:
+    """The default preset's horizon and period, counted in steps of ``dt`` (s)."""
+    return {"horizon_s": DEFAULT_HORIZON_STEPS * float(dt), "replan_every_s": float(dt)}
+
 
 class Scenario(BaseModel):
     """A validated, immutable scenario; see the module docstring for every key.
@@ -716,8 +720,7 @@ class Scenario(BaseModel):
             and math.isfinite(dt)
             and dt > 0
         ):
-            steps = {"horizon_s": DEFAULT_HORIZON_STEPS * float(dt), "replan_every_s": float(dt)}
-            return {**data, "planner": {**steps, **planner}}
+            return {**data, "planner": {**_step_defaults(dt), **planner}}
         return data
 
     @model_validator(mode="after")
@@ -1076,8 +1079,7 @@ class Scenario(BaseModel):
             return data
         filled = dict(PLANNER_PRESETS[self.planner.preset])
         if self.planner.preset == "default":
-            filled.update(horizon_s=DEFAULT_HORIZON_STEPS * float(self.dt_s),
-                          replan_every_s=float(self.dt_s))
+            filled.update(_step_defaults(self.dt_s))
         kept = {k: v for k, v in planner.items()
                 if not (k in filled and _as_value(v) == _as_value(filled[k]))}
         return {**data, "planner": kept}

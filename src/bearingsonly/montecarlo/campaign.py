@@ -19,7 +19,7 @@ from bearingsonly.montecarlo import executors
 from bearingsonly.montecarlo.errors import CampaignError
 from bearingsonly.montecarlo.hashing import scenario_toml
 from bearingsonly.montecarlo.netcdf import assemble, load_results
-from bearingsonly.montecarlo.resources import check_resources
+from bearingsonly.montecarlo.resources import check_resources, starting_workers
 from bearingsonly.montecarlo.store import (
     _MANIFEST,
     _RESULTS,
@@ -204,10 +204,9 @@ def run_campaign(
     out = Path(out) if out is not None else default_out_dir(scenario)
     check_out_dir(out, scenario, seed, cases, resume)
     existing = count_run_files(out) if resume else 0
-    # Workers start for the runs left to do only (serially when one is left).
     check_resources(
         scenario, runs, len(cases),
-        1 if workers is None else min(workers, max(runs - existing, 1)), out,
+        1 if workers is None else starting_workers(workers, runs, existing), out,
         existing_runs=existing, local=scheduler is None,
     )
     client = executors.connect(scheduler) if scheduler is not None else None  # before any write
@@ -235,7 +234,7 @@ def run_campaign(
             elif workers == 1 or len(todo) <= 1:
                 results = executors.serial(task, todo)
             else:
-                results = executors.pool(task, todo, min(workers, len(todo)))
+                results = executors.pool(task, todo, starting_workers(workers, len(todo)))
             finished = len(done)
             with contextlib.closing(results):
                 for r, record in results:

@@ -53,6 +53,7 @@ __all__ = [
     "estimate_footprint",
     "record_bytes",
     "solver_bytes",
+    "starting_workers",
 ]
 
 #: Working arrays of one run of one case, per step (774 B measured, see module notes).
@@ -63,6 +64,12 @@ PLANNER_BYTES = 64 * 2**20
 
 #: An interpreter with numpy, scipy and numba loaded (~150 MiB resident, measured).
 BASE_PROCESS_BYTES = 256 * 2**20
+
+
+def starting_workers(workers: int, runs: int, existing_runs: int = 0) -> int:
+    """Local workers a campaign starts: one per run left to do at most (and at least 1;
+    with one run left it flies serially)."""
+    return min(workers, max(runs - existing_runs, 1))
 
 
 def solver_bytes(scenario: Scenario) -> tuple[int, str]:

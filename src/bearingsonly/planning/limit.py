@@ -352,6 +352,31 @@ def _backtrack(
     return seq
 
 
+def _goal_start(
+    mission: Mission | None, actions: NDArray[np.float64], floor_km: float,
+    observer_xy: NDArray[np.float64],
+) -> tuple[bool, float, float, NDArray[np.bool_]]:
+    """A beam's goal constants: whether there is a goal, the largest turn (rad), the
+    detour (km) the reachability test adds, and the root's reached flag ``(1,)``.
+
+    With a stand-off, the way to the goal may have to go around the floor's disc.
+    """
+    goal = mission is not None and mission.has_goal
+    extra = standoff_detour_km(floor_km) if goal and mission.standoff_km > 0 else 0.0  # type: ignore[union-attr]
+    reached = np.array([goal and bool(mission.arrived(observer_xy))])  # type: ignore[union-attr]
+    return goal, float(np.max(np.abs(actions))), extra, reached
+
+
+def _best_final(
+    final: NDArray[np.float64], reached: NDArray[np.bool_], goal: bool
+) -> tuple[int, float]:
+    """The best final member and its value: among the members that reached the goal when
+    any did (one that missed loses); ``inf`` when the best missed it."""
+    ranked = np.where(reached, final, np.inf) if goal and reached.any() else final
+    best = int(np.argmin(ranked))
+    return best, np.inf if goal and not bool(reached[best]) else float(final[best])
+
+
 def _admit(
     start: NDArray[np.float64],
     ends: NDArray[np.float64],
@@ -441,11 +466,7 @@ def _beam(
     act_cos, act_sin = np.cos(actions), np.sin(actions)
     Finv = np.linalg.inv(F)
     switch_km = floor_km + _CLOSE_LEGS * step_km
-    goal = mission is not None and mission.has_goal
-    max_turn = float(np.max(np.abs(actions)))
-    # With a stand-off, the way to the goal may have to go around the floor's disc.
-    extra = standoff_detour_km(floor_km) if goal and mission.standoff_km > 0 else 0.0  # type: ignore[union-attr]
-    reached = np.array([goal and bool(mission.arrived(pos[0]))])  # type: ignore[union-attr]
+    goal, max_turn, extra, reached = _goal_start(mission, actions, floor_km, pos[0])
     for k in range(K):
         new_crs = wrap_angle(crs[:, None] + actions[None, :]).ravel()  # (B*A,)
         start = np.repeat(pos, A, axis=0)
@@ -476,15 +497,8 @@ def _beam(
         chosen[k, : keep.size] = act[keep]
         pos, crs, P = ends[idx[keep]], new_crs[idx[keep]], Pn[keep]
         reached = child_reached[idx[keep]]
-        if k + 1 == K:
-            final = P[:, 0, 0] + P[:, 1, 1]
-            if goal and reached.any():
-                final = np.where(reached, final, np.inf)  # a member that missed the goal loses
-    best = int(np.argmin(final))
-    final = P[:, 0, 0] + P[:, 1, 1]
-    seq = _backtrack(chosen, parents, best)
-    missed = goal and not bool(reached[best])
-    return seq, float(final[best]) if not missed else np.inf
+    best, value = _best_final(P[:, 0, 0] + P[:, 1, 1], reached, goal)
+    return _backtrack(chosen, parents, best), value
 
 
 def planning_limit(
@@ -650,10 +664,7 @@ def _beam_targets(
     act_cos, act_sin = np.cos(actions), np.sin(actions)
     Finvs = [np.linalg.inv(m.F) for m in motions]
     switch_km = floor_km + _CLOSE_LEGS * step_km
-    goal = mission is not None and mission.has_goal
-    max_turn = float(np.max(np.abs(actions)))
-    extra = standoff_detour_km(floor_km) if goal and mission.standoff_km > 0 else 0.0  # type: ignore[union-attr]
-    reached = np.array([goal and bool(mission.arrived(pos[0]))])  # type: ignore[union-attr]
+    goal, max_turn, extra, reached = _goal_start(mission, actions, floor_km, pos[0])
     final = np.zeros(1)
     for k in range(K):
         new_crs = wrap_angle(crs[:, None] + actions[None, :]).ravel()  # (B*A,)
@@ -696,11 +707,8 @@ def _beam_targets(
         if k + 1 == K:
             final = _criterion(np.stack([P[:, 0, 0] + P[:, 1, 1] for P in Ps], axis=1),
                                weights, mode)
-            if goal and reached.any():
-                final = np.where(reached, final, np.inf)  # a member that missed the goal loses
-    best = int(np.argmin(final))
-    missed = goal and not bool(reached[best])
-    return _backtrack(chosen, parents, best), float(final[best]) if not missed else np.inf
+    best, value = _best_final(final, reached, goal)
+    return _backtrack(chosen, parents, best), value
 
 
 def planning_limit_targets(

@@ -55,6 +55,7 @@ from bearingsonly.planning.mission import (
     reachable,
     standoff_detour_km,
     standoff_radius,
+    state_velocity,
 )
 from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
@@ -734,8 +735,7 @@ def plan(
     H = problem.horizon if horizon is None else horizon
     mission = problem.mission
     standoff = (
-        standoff_radius(mission, cov, mean[2:4] if mean.shape[0] >= 4 else np.zeros(2),
-                        problem.dt)
+        standoff_radius(mission, cov, state_velocity(mean), problem.dt)
         if mission is not None else 0.0
     )
     problem = belief_problem(problem, cov)
@@ -895,6 +895,7 @@ def plan_targets(
     quant = quantize_process(mean, cov, prob.motion, H, prob.grid_points, prob.samples,
                              rng=rng, method=prob.quantization)
     others = []
+    paths = {primary: _mean_path(quant)}  # every target's predicted estimate, primary first
     for o, (m_o, c_o) in enumerate(targets):
         if o == primary:
             continue
@@ -903,23 +904,19 @@ def plan_targets(
         q_o = quantize_process(m_o, c_o, p_o.motion, H, p_o.grid_points, p_o.samples,
                                rng=rng, method=p_o.quantization)
         others.append((float(coef[o]), p_o, q_o))
+        paths[o] = _mean_path(q_o)
     t1 = time.perf_counter()
     levels = build_tree(
         observer_xy, course, prob.actions, prob.speed, prob.dt, H, local,
         lattice_km=prob.lattice_km, lattice_deg=prob.lattice_deg,
     )
-    for qz in (quant, *(q for _, _, q in others)):
-        levels = approach_cone(levels, _mean_path(qz), prob)
+    for path in paths.values():
+        levels = approach_cone(levels, path, prob)
     if problem.mission is not None:
         # As plan(): the stand-off in the tree, now from every target; the goal
         # (tested once) only with goal_in_tree.
-        paths = {primary: _mean_path(quant)}
-        paths.update((o, _mean_path(q)) for o, (_, _, q) in zip(
-            (o for o in range(len(targets)) if o != primary), others, strict=True))
         for o, (m_o, c_o) in enumerate(targets):
-            standoff = standoff_radius(problem.mission, c_o,
-                                       m_o[2:4] if m_o.shape[0] >= 4 else np.zeros(2),
-                                       problem.dt)
+            standoff = standoff_radius(problem.mission, c_o, state_velocity(m_o), problem.dt)
             levels = mission_prune(
                 levels, paths[o], prob, start_s=start_s,
                 goal_reached=goal_reached or not problem.goal_in_tree or o > 0,

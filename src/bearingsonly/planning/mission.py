@@ -72,6 +72,7 @@ __all__ = [
     "segment_clear_of_disc",
     "standoff_detour_km",
     "standoff_radius",
+    "state_velocity",
     "turn_margin_km",
 ]
 
@@ -314,6 +315,11 @@ def reachable(
         return np.ones(p.shape[:-1], dtype=bool)
     need = required_time_s(mission, p, course, speed, dt, max_turn, extra_km)
     return np.asarray(time_s) + need <= mission.arrive_by_s + 1e-9
+
+
+def state_velocity(mean: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The velocity ``(2,)`` of a target state ``(n,)`` (km/s): zeros for a static one."""
+    return mean[2:4] if mean.shape[0] >= 4 else np.zeros(2)
 
 
 def standoff_radius(mission: Mission, cov: NDArray[np.float64], velocity: ArrayLike,

@@ -81,6 +81,7 @@ from bearingsonly.planning.mission import (
     required_time_s,
     standoff_detour_km,
     standoff_radius,
+    state_velocity,
 )
 from bearingsonly.quantization import quantize_process
 from bearingsonly.threats import ThreatField, leg_feasible
@@ -397,7 +398,7 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     clear = np.ones_like(feasible)
     centres, discs, radius = [], [], 0.0
     for mean, cov in ctx.targets or ((ctx.mean, ctx.cov),):
-        velocity = mean[2:4] if mean.shape[0] >= 4 else np.zeros(2)
+        velocity = state_velocity(mean)
         r = standoff_radius(m, cov, velocity, p.dt)
         if r <= 0:
             centres.append(mean[:2])
