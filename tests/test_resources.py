@@ -142,8 +142,13 @@ def test_estimate_is_exact_arithmetic():
     run = BASE_PROCESS_BYTES + PLANNER_BYTES + 21 * RUN_BYTES_PER_STEP + rec
     parent = BASE_PROCESS_BYTES + 2 * rec + 2 * 4 * rec + 21 * 48 + 4 * 20 * 8
     f = estimate_footprint(s, 4, 1, 1)
-    assert (f.run_memory, f.memory, f.disk) == (run, parent + run, 8 * rec + 21 * 48)
-    assert np.isclose(f.memory / 2**20, 2 * 256 + 64, rtol=0.01)  # ~576 MiB: the bases
+    # Serial: the run flies in the parent: one interpreter, counted once.
+    serial = parent + run - BASE_PROCESS_BYTES
+    assert (f.run_memory, f.memory, f.disk) == (run, serial, 8 * rec + 21 * 48)
+    assert np.isclose(f.memory / 2**20, 256 + 64, rtol=0.01)  # ~320 MiB: base and planner
+    # Two workers: the parent and two processes of their own.
+    two = estimate_footprint(s, 4, 1, 2)
+    assert two.memory == parent + 2 * rec + 2 * run  # 2 more records in flight
 
 
 def test_a_tree_or_cloud_that_cannot_fit_names_its_key():

@@ -187,8 +187,9 @@ def estimate_footprint(
     summary = n_cases * steps * 6 * 8 + runs * n_cases * scenario.steps * 8
     parent = BASE_PROCESS_BYTES + in_flight + block + summary
     if local:
-        # Serial: the run flies in the parent; a pool adds W processes of their own.
-        memory = parent + run if workers <= 1 else parent + workers * run
+        # Serial: the run flies in the parent, whose interpreter is already counted; a
+        # pool adds W processes of their own.
+        memory = parent + run - BASE_PROCESS_BYTES if workers <= 1 else parent + workers * run
     else:
         memory = parent
     disk = max(runs - existing_runs, 0) * record + runs * record + n_cases * steps * 6 * 8
