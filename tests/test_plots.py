@@ -146,15 +146,16 @@ def test_rmse_by_strategy_and_filter(ds):
         (rmse,) = _lines(ax, colour, "-")
         (bound,) = _lines(ax, colour, "--")
         np.testing.assert_array_equal(rmse.get_xdata(), t)
-        np.testing.assert_array_equal(rmse.get_ydata(), ds["rmse"].values[case])
-        np.testing.assert_array_equal(bound.get_ydata(), ds["pcrlb"].values[case])
+        # Recomputed from the runs of ds: the stored reductions to round-off.
+        np.testing.assert_allclose(rmse.get_ydata(), ds["rmse"].values[case], rtol=1e-12)
+        np.testing.assert_allclose(bound.get_ydata(), ds["pcrlb"].values[case], rtol=1e-12)
     assert len(_lines(ax)) == 4  # random × ekf is not a strategy comparison at fixed ckf
 
     fig = plots.plot_rmse(ds, by="filter", strategy="random")
     ax = fig.axes[0]
     for case, name in ((1, "ckf"), (2, "ekf")):
         (rmse,) = _lines(ax, plots.FILTER_COLOURS[name], "-")
-        np.testing.assert_array_equal(rmse.get_ydata(), ds["rmse"].values[case])
+        np.testing.assert_allclose(rmse.get_ydata(), ds["rmse"].values[case], rtol=1e-12)
         assert len(_lines(ax, plots.FILTER_COLOURS[name], "--")) == 1
     with pytest.raises(ValueError, match="by must be"):
         plots.plot_rmse(ds, by="scenario")
@@ -177,7 +178,46 @@ def test_xy_error(ds):
             name_b = ("pcrlb_x", "pcrlb_y")[axis]
             np.testing.assert_array_equal(bound.get_ydata(), d[name_b].values[0])
     with pytest.raises(KeyError, match="pcrlb_x"):
-        plots.plot_xy_error({"s": ds.drop_vars(["pcrlb_x", "pcrlb_y"])})
+        plots.plot_xy_error({"s": ds.drop_vars(["pcrlb_x", "pcrlb_y", "pcrlb_axis_run"])})
+
+
+def test_a_run_subset_draws_its_own_rmse_and_bound(ds):
+    # ds.isel(run=[1]) still carries the campaign's all-run rmse, pcrlb and pcrlb_x: the
+    # curves must be run 1's own (its error and its bound), not the 3-run reductions.
+    one = ds.isel(run=[1])
+    err = ds["estimate"].values[0, 1] - ds["truth"].values[0, 1]  # fixed × ckf, run 1
+    ax = plots.plot_rmse(one, by="strategy").axes[0]
+    colour = plots.STRATEGY_COLOURS["fixed"]
+    (rmse,) = _lines(ax, colour, "-")
+    (bound,) = _lines(ax, colour, "--")
+    np.testing.assert_allclose(rmse.get_ydata(), np.hypot(err[:, 0], err[:, 1]), rtol=1e-12)
+    np.testing.assert_allclose(bound.get_ydata(), ds["pcrlb_run"].values[0, 1], rtol=1e-12)
+    assert not np.allclose(rmse.get_ydata()[1:], ds["rmse"].values[0, 1:])
+    assert "(1 runs)" in ax.get_title()
+    ax = plots.plot_xy_error({"s": one}).axes[0]
+    (xbound,) = _lines(ax, plots._colour(plots.SCENARIO_COLOURS, "s"), "--")
+    np.testing.assert_allclose(xbound.get_ydata(), ds["pcrlb_axis_run"].values[0, 1, :, 0],
+                               rtol=1e-12)
+
+
+def test_comparisons_hold_the_name_most_cases_share(ds):
+    # fixed × ckf, random × ckf, random × ekf. The strategy comparison holds ckf (two
+    # cases), the filter comparison random (two cases; fixed has one).
+    assert plots.cases_by(ds, "strategy") == [0, 1]
+    assert plots.cases_by(ds, "filter") == [1, 2]
+    assert plots.cases_by(ds, "filter", strategy="fixed") == [0]
+    # On a tie, the main case's: mdp × ckf with ekf × fixed compares nothing.
+    two = ds.isel(case=[0, 2]).assign_coords(strategy=("case", ["mdp", "fixed"]))
+    assert plots.cases_by(two, "strategy") == [0] and plots.cases_by(two, "filter") == [0]
+    # The NEES and RMSE/PCRLB figures draw the filter comparison's cases.
+    ax = plots.plot_nees(ds).axes[0]
+    assert {ln.get_label() for ln in ax.get_lines()} >= {"random × ckf", "random × ekf"}
+    assert "fixed × ckf" not in {ln.get_label() for ln in ax.get_lines()}
+    # A held name no case uses is an error naming it, not every case drawn in one colour.
+    with pytest.raises(ValueError, match="strategy 'mdp': no case"):
+        plots.plot_rmse(ds, by="filter", strategy="mdp")
+    with pytest.raises(ValueError, match="filter 'pf': no case"):
+        plots.plot_strategy_trajectories(ds, None, filter="pf")
 
 
 def test_fisher_information(ds):
@@ -225,3 +265,19 @@ def test_case_selection(ds):
     assert plots.case_index(ds, "random", "ekf") == 2
     assert plots.case_index(ds, "mdp", "ckf") is None
     assert plots.primary_case(ds) == 0  # no mdp × ckf: the first case
+
+
+def test_titles_name_the_target_and_the_reward(ds):
+    # A target's view (plots.target_view sets target_name): every per-target figure says
+    # which target it shows; the information figure's title follows reward_name.
+    view = ds.copy()
+    view.attrs = {**ds.attrs, "target_name": "far"}
+    for fig in (plots.plot_rmse(view), plots.plot_bound_ratio(view), plots.plot_nees(view)):
+        assert "target far:" in fig.axes[0].get_title()
+    assert "target" not in plots.plot_rmse(ds).axes[0].get_title()
+    assert plots.plot_fisher_information({"s": ds}).axes[0].get_title().startswith(
+        "Fisher information")
+    logdet = ds.copy()
+    logdet.attrs = {**ds.attrs, "reward_name": "logdet"}
+    assert plots.plot_fisher_information({"s": logdet}).axes[0].get_title().startswith(
+        "Log-det information gain")

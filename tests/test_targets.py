@@ -15,7 +15,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from bearingsonly import cli
+from bearingsonly import cli, plots
 from bearingsonly.assembly import planning_problem
 from bearingsonly.config import ScenarioError, parse_scenario
 from bearingsonly.models.observer import observer_step
@@ -501,3 +501,43 @@ def test_standoff_violations_count_run_steps_not_targets():
              "nees": zeros((C, T, K + 1)), "plan_time_s": np.full((C, K), np.nan)})
     case = acc.summary("t", 0, [("fixed", "ckf")])["cases"][0]
     assert case["standoff_violations"] == 1
+
+
+def test_planning_efficiency_compares_the_largest_target_bound_with_the_limits():
+    # One run, two targets. Target 0 has the larger error (the case's headline keys are
+    # its), target 1 the larger bound. The limit's value is its largest final target
+    # bound (1.0); the case's comparable bound is its largest too (2.0), not target 0's
+    # 0.5 (which divided by 1.0 drew the case below the limit while every one of its
+    # target bounds, 0.5 and 2.0 against 0.4 and 1.0, is above the limit's).
+    C, T, K = 1, 2, 1
+    acc = Accumulator(C, K, _scenario(targets=[NEAR, FAR]).threat_field(), n_targets=T)
+    zeros = np.zeros
+    estimate = zeros((C, T, K + 1, 4))
+    estimate[0, 0, -1, 0], estimate[0, 1, -1, 0] = 3.0, 0.1
+    bound = np.ones((C, T, K + 1))
+    bound[0, 0, -1], bound[0, 1, -1] = 0.5, 2.0
+    limit = np.ones((T, K + 1))
+    limit[0, -1], limit[1, -1] = 0.4, 1.0
+    acc.add({"truth": zeros((C, T, K + 1, 4)), "estimate": estimate, "pcrlb_run": bound,
+             "pcrlb_axis_run": np.ones((C, T, K + 1, 2)), "information": zeros((C, T, K + 1)),
+             "threat_cost": zeros((C, K + 1)), "observer": zeros((C, K + 1, 2)),
+             "nees": zeros((C, T, K + 1)), "plan_time_s": np.full((C, K), np.nan),
+             "limit_pcrlb": limit, "limit_observer": zeros((K + 1, 2)),
+             "limit_min_range": np.float64(1.0)})
+    summary = acc.summary("t", 0, [("fixed", "ckf")])
+    case = summary["cases"][0]
+    assert summary["limit_final_pcrlb_km"] == 1.0
+    assert (case["final_rmse_km"], case["final_pcrlb_km"]) == (3.0, 0.5)  # target 0's
+    assert case["planning_efficiency"] == 2.0
+    # The figure draws the same comparable bound beside the limit's bar.
+    assert plots._limit_bar(summary, case, "fixed") == 2.0
+
+
+def test_campaign_planning_efficiency_is_the_rms_of_the_largest_target_bound(campaign):
+    _, out, summary = campaign
+    with load_results(out) as ds:
+        final = ds["pcrlb_run"].values[..., -1]  # (case, run, target)
+    for c, case in enumerate(summary["cases"]):
+        comparable = np.sqrt(np.mean(np.max(final[c], axis=-1) ** 2))
+        np.testing.assert_allclose(case["planning_efficiency"] * summary["limit_final_pcrlb_km"],
+                                   comparable, rtol=1e-12)

@@ -49,7 +49,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from bearingsonly.config import Scenario
-from bearingsonly.metrics import axis_rmse, nees_band
+from bearingsonly.metrics import axis_rmse, nees_band, position_rmse, rms_bound
 from bearingsonly.threats import potential_grid
 
 __all__ = [
@@ -62,6 +62,7 @@ __all__ = [
     "TRUTH_COLOUR",
     "case_index",
     "case_label",
+    "cases_by",
     "information_label",
     "plot_bound_ratio",
     "plot_fisher_information",
@@ -202,6 +203,12 @@ def _axis_rmse(ds: xr.Dataset, case: int, axis: int) -> np.ndarray:
 
 
 def _axis_bound(ds: xr.Dataset, case: int, axis: int) -> np.ndarray:
+    """Per-axis bound over the runs of ``ds`` (``pcrlb_axis_run``), so that a run subset
+    (``ds.isel(run=...)``) draws its own bound beside its own RMSE; the stored all-run
+    ``pcrlb_x``/``pcrlb_y`` only for files without the per-run bounds."""
+    if "pcrlb_axis_run" in ds:
+        per_run = ds["pcrlb_axis_run"].isel(case=case).transpose("run", "step", "xy").values
+        return rms_bound(np.asarray(per_run, dtype=float)[..., axis], axis=0)
     name = ("pcrlb_x", "pcrlb_y")[axis]
     if name not in ds:
         raise KeyError(
@@ -209,6 +216,29 @@ def _axis_bound(ds: xr.Dataset, case: int, axis: int) -> np.ndarray:
             "(bearingsonly.report.with_axis_bounds)"
         )
     return np.asarray(ds[name].isel(case=case).values, dtype=float)
+
+
+def _rmse_and_bound(ds: xr.Dataset, case: int) -> tuple[np.ndarray, np.ndarray]:
+    """Position RMSE (33) and RMS bound of ``case`` over the runs of ``ds`` (km, ``(K+1,)``).
+
+    From the per-run variables, so that a run subset draws its own curves; the stored
+    all-run ``rmse``/``pcrlb`` only for files without them.
+    """
+    if "estimate" not in ds or "pcrlb_run" not in ds:
+        return (np.asarray(ds["rmse"].isel(case=case).values, dtype=float),
+                np.asarray(ds["pcrlb"].isel(case=case).values, dtype=float))
+    order = ("run", "step", "state")
+    truth = ds["truth"].isel(case=case).transpose(*order).values
+    estimate = ds["estimate"].isel(case=case).transpose(*order).values
+    bound = ds["pcrlb_run"].isel(case=case).transpose("run", "step").values
+    return position_rmse(truth, estimate), rms_bound(np.asarray(bound, dtype=float))
+
+
+def _title(ds: xr.Dataset, what: str) -> str:
+    """``"<scenario>: <what>"``, with the target's name for one target of several."""
+    name = ds.attrs.get("target_name")
+    where = str(ds.attrs.get("scenario", ""))
+    return f"{where}, target {name}: {what}" if name else f"{where}: {what}"
 
 
 def _positive(y: np.ndarray) -> np.ndarray:
@@ -478,10 +508,18 @@ def plot_fisher_information(datasets: Mapping[str, xr.Dataset]) -> Figure:
     ax.set_yscale("log")
     ax.set_xlabel("time (min)")
     ax.set_ylabel(f"accumulated {information_label(datasets)}")
-    ax.set_title("Fisher information of the scenarios (mean over runs)")
+    ax.set_title(f"{_information_name(datasets)} of the scenarios (mean over runs)")
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     return fig
+
+
+def _information_name(datasets: Mapping[str, xr.Dataset]) -> str:
+    """A title's name of what the ``information`` variable holds (:func:`information_label`)."""
+    names = {str(ds.attrs.get("reward_name", "information")) for ds in datasets.values()}
+    if names == {"information"}:
+        return "Fisher information"
+    return "Log-det information gain" if names == {"logdet"} else "Information term"
 
 
 def information_label(datasets: Mapping[str, xr.Dataset]) -> str:
@@ -505,7 +543,7 @@ def _reward_angle_unit(datasets: Mapping[str, xr.Dataset]) -> str:
 
 
 def plot_strategy_trajectories(
-    ds: xr.Dataset, scenario: Scenario, run: int = 0, filter: str = "ckf"
+    ds: xr.Dataset, scenario: Scenario, run: int = 0, filter: str | None = None
 ) -> Figure:
     """One run of every strategy on the same draws (figure 13).
 
@@ -513,12 +551,13 @@ def plot_strategy_trajectories(
     ----------
     ds : xarray.Dataset
         Campaign results with several strategies; the cases with ``filter`` are drawn
-        (every case if none uses it). Run ``run`` of every case shares its truth, initial
+        (:func:`cases_by`). Run ``run`` of every case shares its truth, initial
         estimate and noise (seeded per run), so the paths differ only by the maneuvers.
     scenario : Scenario
         For the threat layout.
     run : int
-    filter : str
+    filter : str, optional
+        Default: :func:`cases_by`'s.
 
     Returns
     -------
@@ -556,25 +595,56 @@ def plot_strategy_trajectories(
 
 
 def _cases_by(
-    ds: xr.Dataset, by: str, *, filter: str = "ckf", strategy: str = "mdp"
+    ds: xr.Dataset, by: str, *, filter: str | None = None, strategy: str | None = None
 ) -> list[int]:
-    """Cases varying ``by`` with the other name held (or every case if none holds it)."""
+    """Cases varying ``by`` with the other name held (see :func:`cases_by`)."""
     strategies, filters = _names(ds, "strategy"), _names(ds, "filter")
     if by == "strategy":
-        cases = [k for k, f in enumerate(filters) if f == filter]
+        key, given, names = "filter", filter, filters
     elif by == "filter":
-        cases = [k for k, s in enumerate(strategies) if s == strategy]
+        key, given, names = "strategy", strategy, strategies
     else:
         raise ValueError(f"by must be 'strategy' or 'filter' (got {by!r})")
-    return cases or list(range(len(strategies)))
+    if given is None:
+        # The name held by the most cases; on a tie, the main case's.
+        main = names[primary_case(ds)]
+        counts = {n: names.count(n) for n in dict.fromkeys([main, *names])}
+        given = max(counts, key=counts.__getitem__)
+    cases = [k for k, n in enumerate(names) if n == given]
+    if not cases:
+        raise ValueError(f"{key} {given!r}: no case of this campaign uses it "
+                         f"(its {key}s: {', '.join(dict.fromkeys(names))})")
+    return cases
+
+
+def cases_by(
+    ds: xr.Dataset, by: Literal["strategy", "filter"], *, filter: str | None = None,
+    strategy: str | None = None,
+) -> list[int]:
+    """The cases a comparison figure draws: those varying ``by`` with the other name held.
+
+    The held name is ``filter`` (``by = "strategy"``) or ``strategy`` (``by =
+    "filter"``) if given; by default the one the most cases share, the
+    :func:`primary_case`'s on a tie (``mdp`` × every filter, every strategy × ``ckf``
+    in the built-in reproduction). Used by :func:`plot_rmse`,
+    :func:`plot_strategy_trajectories` (``"strategy"``), :func:`plot_bound_ratio` and
+    :func:`plot_nees` (``"filter"``), so every drawn case differs from the others in
+    ``by`` alone (and in its colour).
+
+    Raises
+    ------
+    ValueError
+        When no case uses the held name given.
+    """
+    return _cases_by(ds, by, filter=filter, strategy=strategy)
 
 
 def plot_rmse(
     ds: xr.Dataset,
     by: Literal["strategy", "filter"] = "strategy",
     *,
-    filter: str = "ckf",
-    strategy: str = "mdp",
+    filter: str | None = None,
+    strategy: str | None = None,
 ) -> Figure:
     """Position RMSE (33) and PCRLB against time per case (figures 14 and 15).
 
@@ -584,15 +654,20 @@ def plot_rmse(
         Campaign results.
     by : {"strategy", "filter"}
         ``"strategy"`` compares the strategies flown with ``filter`` (figure 14);
-        ``"filter"`` compares the filters driving ``strategy`` (figure 15). When no case
-        holds the other name, every case is drawn.
-    filter, strategy : str
-        The name held fixed.
+        ``"filter"`` compares the filters driving ``strategy`` (figure 15).
+    filter, strategy : str, optional
+        The name held fixed; default :func:`cases_by`'s.
 
     Returns
     -------
     matplotlib.figure.Figure
-        Log y; RMSE solid, the case's PCRLB dashed in the same colour.
+        Log y; RMSE solid, the case's PCRLB dashed in the same colour, both over the
+        runs of ``ds`` (a run subset draws its own).
+
+    Raises
+    ------
+    ValueError
+        When no case uses the ``filter`` or ``strategy`` given.
     """
     cases = _cases_by(ds, by, filter=filter, strategy=strategy)
     table = STRATEGY_COLOURS if by == "strategy" else FILTER_COLOURS
@@ -601,26 +676,19 @@ def plot_rmse(
     fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
     for k, c in enumerate(cases):
         colour = _colour(table, names[c], k)
-        ax.plot(t, _positive(ds["rmse"].isel(case=c).values), color=colour, lw=1.6,
-                label=f"RMSE {case_label(ds, c)}")
-        ax.plot(t, _positive(ds["pcrlb"].isel(case=c).values), color=colour, lw=1.0, ls="--",
+        rmse, bound = _rmse_and_bound(ds, c)
+        ax.plot(t, _positive(rmse), color=colour, lw=1.6, label=f"RMSE {case_label(ds, c)}")
+        ax.plot(t, _positive(bound), color=colour, lw=1.0, ls="--",
                 label=f"PCRLB {case_label(ds, c)}")
     ax.set_yscale("log")
     ax.set_xlabel("time (min)")
     ax.set_ylabel("position RMSE (km)")
     runs = ds.sizes["run"]
     what = "maneuver strategies" if by == "strategy" else "filters"
-    ax.set_title(f"{ds.attrs.get('scenario', '')}: position RMSE of the {what} ({runs} runs)")
+    ax.set_title(_title(ds, f"position RMSE of the {what} ({runs} runs)"))
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8, ncol=2)
     return fig
-
-
-def _filter_cases(ds: xr.Dataset, strategy: str | None) -> list[int]:
-    """The cases of one strategy (default: that of :func:`primary_case`), one per filter."""
-    strategies = _names(ds, "strategy")
-    held = strategies[primary_case(ds)] if strategy is None else strategy
-    return [k for k, s in enumerate(strategies) if s == held] or list(range(len(strategies)))
 
 
 def plot_bound_ratio(ds: xr.Dataset, strategy: str | None = None) -> Figure:
@@ -631,7 +699,7 @@ def plot_bound_ratio(ds: xr.Dataset, strategy: str | None = None) -> Figure:
     ds : xarray.Dataset
         Campaign results (``rmse``, ``pcrlb``).
     strategy : str, optional
-        The strategy whose cases are drawn (default: that of :func:`primary_case`).
+        The strategy whose cases are drawn (default: :func:`cases_by`'s).
 
     Returns
     -------
@@ -639,13 +707,12 @@ def plot_bound_ratio(ds: xr.Dataset, strategy: str | None = None) -> Figure:
         RMSE / PCRLB (1 = at the bound); the run count in the title (the ratio's
         sampling spread shrinks as one over its square root).
     """
-    cases = _filter_cases(ds, strategy)
+    cases = _cases_by(ds, "filter", strategy=strategy)
     filters = _names(ds, "filter")
     t = _minutes(ds)
     fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
     for k, c in enumerate(cases):
-        rmse = np.asarray(ds["rmse"].isel(case=c).values, dtype=float)
-        bound = np.asarray(ds["pcrlb"].isel(case=c).values, dtype=float)
+        rmse, bound = _rmse_and_bound(ds, c)
         ratio = np.divide(rmse, bound, out=np.full_like(rmse, np.nan), where=bound > 0)
         ax.plot(t, _positive(ratio), color=_colour(FILTER_COLOURS, filters[c], k), lw=1.6,
                 label=case_label(ds, c))
@@ -653,8 +720,7 @@ def plot_bound_ratio(ds: xr.Dataset, strategy: str | None = None) -> Figure:
     ax.set_yscale("log")
     ax.set_xlabel("time (min)")
     ax.set_ylabel("position RMSE / PCRLB")
-    ax.set_title(f"{ds.attrs.get('scenario', '')}: RMSE over the PCRLB per filter "
-                 f"({ds.sizes['run']} runs)")
+    ax.set_title(_title(ds, f"RMSE over the PCRLB per filter ({ds.sizes['run']} runs)"))
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     return fig
@@ -681,7 +747,7 @@ def plot_nees(ds: xr.Dataset, strategy: str | None = None, level: float = 0.95) 
         filter stays inside it at all ``K`` steps with probability ``level``; it
         leaves the pointwise one at about one step in twenty), the state size dotted.
     """
-    cases = _filter_cases(ds, strategy)
+    cases = _cases_by(ds, "filter", strategy=strategy)
     filters = _names(ds, "filter")
     motions = str(ds.attrs.get("target_motion", "")).split(",")
     n = 2 if all(m == "static" for m in motions) else 4
@@ -704,13 +770,31 @@ def plot_nees(ds: xr.Dataset, strategy: str | None = None, level: float = 0.95) 
     ax.set_yscale("log")
     ax.set_xlabel("time (min)")
     ax.set_ylabel("NEES, mean over runs")
-    ax.set_title(f"{ds.attrs.get('scenario', '')}: filter consistency (NEES)")
+    ax.set_title(_title(ds, "filter consistency (NEES)"))
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     ax.legend(fontsize=8)
     return fig
 
 
 # --------------------------------------------------------------------------- planning limit
+
+
+def _limit_bar(summary: Mapping[str, Any], case: Mapping[str, Any] | None, strategy: str
+               ) -> float:
+    """A case's bar beside the limit's: its final PCRLB measured as the limit's (with
+    several targets the largest target's, ``planning_efficiency`` × the limit's; the
+    case's own ``final_pcrlb_km`` is its worst-RMSE target's), or the filter's RMSE for
+    ``oracle``."""
+    if case is None:
+        return np.nan
+    if strategy == "oracle":
+        value = case.get("final_rmse_km")
+    elif len(case.get("targets", ())) > 1:
+        eff = case.get("planning_efficiency")
+        value = None if eff is None else eff * summary["limit_final_pcrlb_km"]
+    else:
+        value = case.get("final_pcrlb_km")
+    return np.nan if value is None else float(value)
 
 
 def plot_planning_limit(summaries: Mapping[str, Mapping[str, Any]]) -> Figure:
@@ -725,7 +809,8 @@ def plot_planning_limit(summaries: Mapping[str, Mapping[str, Any]]) -> Figure:
     -------
     Figure
         One group of bars per scenario (log scale): each ``* × ckf`` case's final
-        PCRLB (km), the limit as a black bar; ``oracle`` is drawn as "limit flown"
+        PCRLB (km; with several targets the largest target's, as the limit's), the
+        limit as a black bar; ``oracle`` is drawn as "limit flown"
         (its filter's RMSE on the limit's trajectory, hatched).
     """
     names = [n for n, s in summaries.items() if s.get("limit_final_pcrlb_km")]
@@ -744,8 +829,7 @@ def plot_planning_limit(summaries: Mapping[str, Mapping[str, Any]]) -> Figure:
         for n in names:
             case = next((c for c in summaries[n]["cases"]
                          if c["strategy"] == strategy and c["filter"] == "ckf"), None)
-            key = "final_rmse_km" if strategy == "oracle" else "final_pcrlb_km"
-            vals.append(np.nan if case is None or case.get(key) is None else case[key])
+            vals.append(_limit_bar(summaries[n], case, strategy))
         label = "oracle × ckf: filter RMSE on the limit's path" if strategy == "oracle" else (
             f"{strategy} × ckf")
         ax.bar(x + j * width, vals, width, color=_colour(STRATEGY_COLOURS, strategy, j),

@@ -422,14 +422,25 @@ def _png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
+def _compared(ds: xr.Dataset, by: str) -> tuple[int, str, str]:
+    """What a comparison figure over ``by`` draws (:func:`bearingsonly.plots.cases_by`):
+    the number of cases, their ``by`` names listed, and the other name, held."""
+    cases = plots.cases_by(ds, by)  # type: ignore[arg-type]
+    other = "filter" if by == "strategy" else "strategy"
+    names = _names(ds, by)
+    listed = ", ".join(names[k].upper() if by == "filter" else names[k] for k in cases)
+    held = _names(ds, other)[cases[0]]
+    return len(cases), listed, held.upper() if other == "filter" else held
+
+
 def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
     """(key, paper figure, caption, builder) of every figure relevant to the campaign."""
     ds, sc, name = c.dataset, c.scenario, c.name
     runs = ds.sizes["run"]
     main = plots.primary_case(ds)
     label = plots.case_label(ds, main)
-    strategies = set(_names(ds, "strategy"))
-    filters = set(_names(ds, "filter"))
+    n_strategies, strategies, held_filter = _compared(ds, "strategy")
+    n_filters, filters, held_strategy = _compared(ds, "filter")
     traj_fig = TRAJECTORY_FIGURE.get(name)
     xy_fig = next((n for n, group in XY_ERROR_FIGURES.items() if name in group), None)
     names = plots.target_names(ds)
@@ -454,35 +465,39 @@ def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
             lambda: plots.plot_xy_error({name: ds}),
         ),
     ]
-    if len(strategies) >= 2:
+    if n_strategies >= 2:
         plan.append((
             "strategy_trajectories", "13",
-            f"Observer trajectories of the strategies in {name}, run 0 (same truth, initial "
-            "estimate and noise for every strategy): green MDP, orange random, purple fixed.",
+            f"Observer trajectories of the strategies flown with the {held_filter} in "
+            f"{name} ({strategies}), run 0 (same truth, initial estimate and noise for "
+            "every strategy).",
             lambda: plots.plot_strategy_trajectories(ds, sc),
         ))
         plan.append((
             "rmse_strategy", "14",
-            f"Position RMSE over {runs} runs of the maneuver strategies in {name} (solid), "
-            "each with the PCRLB on its own trajectories (dashed).",
+            f"Position RMSE over {runs} runs of the maneuver strategies flown with the "
+            f"{held_filter} in {name} ({strategies}; solid), each with the PCRLB on its own "
+            "trajectories (dashed).",
             lambda: plots.plot_rmse(ds, by="strategy"),
         ))
-    if len(filters) >= 2:
+    if n_filters >= 2:
         plan.append((
             "rmse_filter", "15",
-            f"Position RMSE over {runs} runs of the filters in {name}, each filter driving "
-            "its own MDP planner (solid), with the PCRLB on its trajectories (dashed).",
+            f"Position RMSE over {runs} runs of the filters in {name} ({filters}), each "
+            f"driving its own {held_strategy} strategy (solid), with the PCRLB on its "
+            "trajectories (dashed).",
             lambda: plots.plot_rmse(ds, by="filter"),
         ))
     plan.append((
         "bound_ratio", "",
-        f"Position RMSE over the PCRLB against time in {name}, per filter "
-        f"({runs} runs; 1 = at the bound).",
+        f"Position RMSE over the PCRLB against time in {name}, per filter driving "
+        f"{held_strategy} ({filters}; {runs} runs; 1 = at the bound).",
         lambda: plots.plot_bound_ratio(ds),
     ))
     plan.append((
         "nees", "",
-        f"NEES per filter in {name}, mean over {runs} runs, with the 95 % χ² band of a "
+        f"NEES per filter driving {held_strategy} in {name} ({filters}), mean over {runs} "
+        "runs, with the 95 % χ² band of a "
         "consistent filter at one step (grey; a consistent filter leaves it at about one "
         "step in twenty), the 95 % band that holds at every step at once (dashed) and "
         "the state size (dotted).",
@@ -514,30 +529,45 @@ def _multi_target_plan(
         "d = d_lim (dotted) and keep-out discs (grey).",
         lambda: plots.plot_trajectories(ds, sc, case=main),
     )]
-    if len(set(_names(ds, "strategy"))) >= 2:
+    n_strategies, strategies, held_filter = _compared(ds, "strategy")
+    n_filters, filters, held_strategy = _compared(ds, "filter")
+    if n_strategies >= 2:
         plan.append((
             "strategy_trajectories", "",
-            f"Observer trajectories of the strategies in {name}, run 0, with every target "
-            "(same truth, initial estimates and noise for every strategy).",
+            f"Observer trajectories of the strategies flown with the {held_filter} in "
+            f"{name} ({strategies}), run 0, with every target (same truth, initial "
+            "estimates and noise for every strategy).",
             lambda: plots.plot_strategy_trajectories(ds, sc),
         ))
     for t, tname in enumerate(names):
         view = plots.target_view(ds, t)
         who = f"target {tname} of {name}"
+        if n_strategies >= 2:
+            plan.append((
+                f"rmse_strategy_{tname}", "",
+                f"Position RMSE over {runs} runs of the maneuver strategies flown with the "
+                f"{held_filter} ({strategies}), {who} (solid), each with the PCRLB on its own "
+                "trajectories (dashed).",
+                lambda v=view: plots.plot_rmse(v, by="strategy")))
+        if n_filters >= 2:
+            plan.append((
+                f"rmse_filter_{tname}", "",
+                f"Position RMSE over {runs} runs of the filters ({filters}), {who}, each "
+                f"driving its own {held_strategy} strategy (solid), with the PCRLB on its "
+                "trajectories (dashed).",
+                lambda v=view: plots.plot_rmse(v, by="filter")))
         plan += [
-            (f"rmse_strategy_{tname}", "",
-             f"Position RMSE over {runs} runs of the maneuver strategies, {who} (solid), "
-             "each with the PCRLB on its own trajectories (dashed).",
-             lambda v=view: plots.plot_rmse(v, by="strategy")),
             (f"xy_error_{tname}", "",
              f"X and Y position error of {who}, {label}: RMSE over {runs} runs (solid) and "
              "per-axis PCRLB (dashed) against time.",
              lambda v=view, n=f"{name}/{tname}": plots.plot_xy_error({n: v})),
             (f"bound_ratio_{tname}", "",
-             f"Position RMSE over the PCRLB against time, {who}, per filter ({runs} runs).",
+             f"Position RMSE over the PCRLB against time, {who}, per filter driving "
+             f"{held_strategy} ({filters}; {runs} runs).",
              lambda v=view: plots.plot_bound_ratio(v)),
             (f"nees_{tname}", "",
-             f"NEES per filter, {who}, mean over {runs} runs, with the 95 % χ² "
+             f"NEES per filter driving {held_strategy} ({filters}), {who}, mean over {runs} "
+             "runs, with the 95 % χ² "
              "band of one step (grey) and of every step at once (dashed).",
              lambda v=view: plots.plot_nees(v)),
             (f"fisher_information_{tname}", "",
@@ -566,8 +596,12 @@ def make_figures(out_dir: str | Path, campaign: Campaign | None = None) -> list[
     -------
     list of RenderedFigure
         In report order: trajectories, X/Y error, strategy trajectories and RMSE
-        (with ≥ 2 strategies), filter RMSE (with ≥ 2 filters), RMSE over the PCRLB
-        and NEES per filter, Fisher information.
+        (with ≥ 2 strategies flown with the main case's filter), filter RMSE (with ≥ 2
+        filters driving the main case's strategy), RMSE over the PCRLB and NEES per
+        filter, the information term. With several targets: trajectories and strategy
+        trajectories with every target, then per target its strategy RMSE and filter
+        RMSE (under the same rules), X/Y error, RMSE over the PCRLB, NEES and
+        information term. The main case is :func:`bearingsonly.plots.primary_case`.
     """
     d = Path(out_dir)
     c = load_campaign(d) if campaign is None else campaign
@@ -950,23 +984,26 @@ def make_index_figures(
     comp = _comparison_campaign(campaigns)
     if comp is not None:
         ds, sc = comp.dataset, comp.scenario
-        if len(set(_names(ds, "strategy"))) >= 2:
+        n_strategies, strategies, held_filter = _compared(ds, "strategy")
+        n_filters, filters, held_strategy = _compared(ds, "filter")
+        if n_strategies >= 2:
             plan.append((
                 "strategy_trajectories", "13",
-                f"Optimal (MDP, green), random (orange) and fixed (purple) trajectories in "
-                f"{comp.name}, run 0, on the same draws.",
+                f"Observer trajectories of the strategies flown with the {held_filter} in "
+                f"{comp.name} ({strategies}), run 0, on the same draws.",
                 lambda: plots.plot_strategy_trajectories(ds, sc),
             ))
             plan.append((
                 "rmse_strategy", "14",
-                f"Position RMSE of the strategies in {comp.name} with their PCRLB.",
+                f"Position RMSE of the strategies flown with the {held_filter} in "
+                f"{comp.name} ({strategies}) with their PCRLB.",
                 lambda: plots.plot_rmse(ds, by="strategy"),
             ))
-        if len(set(_names(ds, "filter"))) >= 2:
+        if n_filters >= 2:
             plan.append((
                 "rmse_filter", "15",
-                f"Position RMSE of EKF, UKF and CKF (each driving its own MDP planner) in "
-                f"{comp.name} with their PCRLB.",
+                f"Position RMSE of the filters {filters} (each driving its own "
+                f"{held_strategy} strategy) in {comp.name} with their PCRLB.",
                 lambda: plots.plot_rmse(ds, by="filter"),
             ))
     figures = []

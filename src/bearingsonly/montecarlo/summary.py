@@ -180,6 +180,11 @@ class Accumulator:
             bad = ~np.isfinite(err) | (err > DIVERGENCE_FACTOR * bound)
             diverged = int(np.sum(bad.any(axis=0)))
             info = self.info[c] / R
+            # planning_efficiency compares like with like: the limit's value is, per run,
+            # the largest final bound over the targets (RMS over runs), so the case's is
+            # too. With one target that is final_pcrlb_km itself.
+            comparable = (s["pcrlb"][c, 0, -1] if self.n_targets == 1
+                          else np.sqrt(np.mean(np.max(bound, axis=0) ** 2)))
             entry = {
                 "strategy": strategy,
                 "filter": filt,
@@ -207,7 +212,7 @@ class Accumulator:
                 "final_range_median_km": _num(np.median(per_run["final_range"][c, w])),
                 "min_range_median_km": _num(np.median(per_run["min_range"][c, w])),
                 "diverged_runs": diverged,
-                "planning_efficiency": _num(s["pcrlb"][c, w, -1] / limit_rms),
+                "planning_efficiency": _num(comparable / limit_rms),
                 "targets": [
                     {
                         "name": self.names[t],
@@ -282,12 +287,12 @@ def summarize(dataset: Any, scenario: Scenario) -> dict[str, Any]:
         (final error above :data:`DIVERGENCE_FACTOR` × the run's final PCRLB, or
         not finite) and ``planning_efficiency`` (``final_pcrlb_km`` over the
         planning limit's, root mean square over the same runs; ``null`` without a
-        limit). With a ``[mission]`` goal also ``goal_reached_runs`` (runs with a step
-        position inside the goal radius at or before the deadline) and
-        ``goal_miss_max_km`` (over the runs, the closest such step position's distance
-        to the goal); with a stand-off ``standoff_violations`` (run-steps 1..K whose
-        *true* range is below ``standoff_km``). Top level: ``limit_final_pcrlb_km``
-        (that RMS) and
+        limit; several targets below). With a ``[mission]`` goal also
+        ``goal_reached_runs`` (runs with a step position inside the goal radius at or
+        before the deadline) and ``goal_miss_max_km`` (over the runs, the closest such
+        step position's distance to the goal); with a stand-off
+        ``standoff_violations`` (run-steps 1..K whose *true* range is below
+        ``standoff_km``). Top level: ``limit_final_pcrlb_km`` (that RMS) and
         ``limit_min_range_km`` (closest range on any run's limit trajectory). The same
         function as the campaign's, so the result is identical to its ``summary.json``.
 
@@ -297,12 +302,15 @@ def summarize(dataset: Any, scenario: Scenario) -> dict[str, Any]:
         target). With several targets the case's own keys are the *worst* target's
         (largest final RMSE, named by ``worst_target``): ``final_rmse_km``,
         ``mean_rmse_km``, ``final_rmse_x_km``, ``final_rmse_y_km``,
-        ``final_pcrlb_km``, ``final_error_*``, ``final_range_median_km``,
-        ``min_range_median_km`` and ``planning_efficiency``; ``fisher_information``
+        ``final_pcrlb_km``, ``final_error_*``, ``final_range_median_km`` and
+        ``min_range_median_km``; ``fisher_information``
         is the weighted sum over the targets, ``objective_median`` the weighted
         information minus the threat cost, ``nees_mean`` the mean over every target,
-        ``diverged_runs`` the runs in which any target diverged, and the limit's
-        value the worst target's bound. The top level then has ``reward_targets``.
+        ``diverged_runs`` the runs in which any target diverged. The limit's value
+        ``limit_final_pcrlb_km`` is, per run, the largest final bound over the targets
+        (root mean square over the runs), and ``planning_efficiency`` divides the case's
+        bound taken the same way by it: the largest target's, which need not be the
+        worst-RMSE target of ``final_pcrlb_km``. The top level then has ``reward_targets``.
     """
     cases = [
         (str(s), str(f))
