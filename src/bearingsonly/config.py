@@ -72,7 +72,7 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
 
     [planner]
     preset = "default"                # or "paper": the defaults of horizon_s, terminal,
-                                      #   replan_every_s, lattice_km and cone_deg
+                                      #   replan_every_s, lattice_km, cone_deg, cone_km
     horizon_s = <4 dt_s>              # T; >= dt_s, a whole number of steps (paper: 120)
     terminal = "closing"              # "closing" | "cost_to_go" (paper) | "none" (J_N = 0);
                                       #   design: "Terminal value"

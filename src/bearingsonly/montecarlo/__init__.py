@@ -56,6 +56,8 @@ Results layout (``results.nc``; dims ``case, run, step, state, xy, decision, thr
     plan_time_s (case, run, decision)                        s, NaN padded
     rmse, rmse_x, rmse_y, pcrlb, pcrlb_x, pcrlb_y (case, step)   km
     threat_centre (threat, xy), threat_keepout, threat_d_lim (threat)   km
+    limit_pcrlb (run, step), limit_observer (run, step, xy), limit_min_range (run)
+                                  the run's planning limit (km; with limit_width > 0)
 
 Attributes name the scenario, its hash, the seed, the run count, the reward's unit
 system and the planner's terminal reward.

@@ -42,7 +42,9 @@ __all__ = [
     "run_campaign",
 ]
 
-#: The cases of ``bearingsonly run`` without ``--strategies``/``--filters``.
+#: The default cases of :func:`run_campaign`: the paper's strategy comparison (figure 13).
+#: ``bearingsonly run`` without ``--strategies``/``--filters`` flies every real strategy
+#: with the CKF instead.
 DEFAULT_CASES: tuple[tuple[str, str], ...] = (("mdp", "ckf"), ("random", "ckf"), ("fixed", "ckf"))
 
 

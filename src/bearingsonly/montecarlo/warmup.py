@@ -5,7 +5,7 @@ The local pool's workers are forked from a forkserver
 forks any of them. Every compiled kernel of the package (numba, ``cache=True``) is
 loaded from its on-disk cache on its first call in a process: measured at 1.3 s for
 the first run of a fresh process on scenario 4 (nine cases, 2-core AMD EPYC), paid
-again by every worker of every campaign (``reproduce`` runs sixteen). Importing this
+again by every worker of every campaign (``reproduce`` runs fifteen). Importing this
 module flies a few decisions of every kind of case in the server instead, so that
 every worker forked from it starts with the kernels in memory.
 

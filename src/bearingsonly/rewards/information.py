@@ -70,10 +70,13 @@ because it needs an ``atan`` and cancels catastrophically when d is small agains
 Note that ``∫|θ̇|/r² dτ = ∫|dθ|/r²`` depends only on the relative path, not on the speed
 along it; ``accumulated_information`` therefore needs no time step.
 
-Singularities (decision): ``r²`` is floored at ``RANGE_FLOOR_KM²`` inside ``1/r⁴`` (as
-the threat potential is at ``POTENTIAL_FLOOR_KM``), so a leg that passes within 1 m of
-the target gives a large but finite reward. A leg exactly through the target is radial
-and gives 0: the instantaneous jump of the bearing by π is not seen by the quadrature.
+Singularities (decision): ``r²`` is floored at ``range_floor_km²`` inside ``1/r⁴`` (as
+the threat potential is at ``POTENTIAL_FLOOR_KM``), so a leg that passes the target
+closer than the floor gives a large but finite reward. The class default is
+:data:`RANGE_FLOOR_KM` (1 m); a scenario's reward takes ``[reward] range_floor_km``
+(1 km by default, docs/design.rst "Range floor of the reward"). A leg exactly through
+the target is radial and gives 0: the instantaneous jump of the bearing by π is not
+seen by the quadrature.
 """
 
 from __future__ import annotations
@@ -133,9 +136,11 @@ class RewardModel:
     threats : ThreatField
         Threat environment of (20)-(22); empty by default.
     range_floor_km : float
-        Floor on the range inside ``1/r⁴`` (km); :data:`RANGE_FLOOR_KM` (1 m) for the
-        reward itself. A planner that quantizes an uncertain belief raises it to the
-        belief's spread (:func:`bearingsonly.planning.mdp.belief_problem`).
+        Floor on the range inside ``1/r⁴`` (km); :data:`RANGE_FLOOR_KM` (1 m) by
+        default, ``[reward] range_floor_km`` (1 km by default) in a scenario's reward. A
+        planner can raise it to a multiple of the belief's spread
+        (``PlanningProblem.floor_sigmas``, 0 by default:
+        :func:`bearingsonly.planning.mdp.belief_problem`).
     """
 
     sigma: float

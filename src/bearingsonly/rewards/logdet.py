@@ -22,7 +22,8 @@ One bearing is taken every ``bearing_interval_s``; a leg of length ``Δt`` score
 ``(Δt / T_b) × (1/S) Σ_j log(1 + hⱼᵀPhⱼ/σ²)`` at its ``S`` sub-step midpoints
 (as (19) is integrated in :mod:`.information`), minus the same threat term
 ``ε ∫ V dτ``. Select it with ``[reward] name = "logdet"``; ε must then be scaled to
-nats (a bearing at 10 km across a 1 km uncertainty with σ = 1° gains about 1 nat).
+nats (a bearing at 10 km across a 1 km (1σ) uncertainty with σ = 1° gains
+log(1 + 1 / (10 × 0.01745)²) ≈ 3.5 nats).
 
 Terminal values use the direction average ``hᵀPh ≈ tr(P) / (2 r²)``: with
 ``c = tr(P) / (2σ²)`` a bearing at range ``r`` gains ``g(r) = log(1 + c/r²)``, and
