@@ -200,7 +200,7 @@ def test_run_limits(ds, scenario):
     assert replay.runs_text([0, 1, 2], 3) == "runs 0–2 of 3 (all)"
     assert replay.runs_text([0, 1], 3) == "runs 0–1 of 3"
     assert replay.runs_text([0], 1) == "run 0 of 1 (all)"
-    assert "Embedded: runs 0–1 of 3, 3 cases, 21 steps" in replay.replay_section(
+    assert "Embedded: runs 0–1 of 3, 3 cases, 20 steps" in replay.replay_section(
         ds, scenario, max_runs=2)
 
 
@@ -208,7 +208,7 @@ def test_report_embeds_the_replay_once(campaign_dir):
     page = (campaign_dir / "report.html").read_text(encoding="utf-8")
     assert page.count('<section id="bo-replay"') == 1
     assert page.count('<script type="application/json" id="bo-replay-data">') == 1
-    assert "Embedded: runs 0–2 of 3 (all), 3 cases, 21 steps" in page
+    assert "Embedded: runs 0–2 of 3 (all), 3 cases, 20 steps" in page
     assert "hold no planned paths" in page
     # Self-contained: no address to fetch, the script and style inline.
     assert "http://" not in page and "https://" not in page and "<script src" not in page
@@ -224,6 +224,12 @@ def test_legend_lists_only_what_is_drawn(campaign_dir, static_dir):
     assert "bo-key-others\"" not in static and "bo-key-threat\"" not in static
     assert "bo-key-truth\"" in static
     assert "Embedded: run" in static and "kB of data" in static  # a few kB, not "0.00 MB"
+    # The goal is explained where there is one, and only there.
+    assert "bo-key-goal\"" not in multi
+    with load_results(campaign_dir) as d:
+        sc = bo.parse_scenario({**SCENARIO, "mission": {"goal_km": [5.0, 5.0],
+                                                        "arrive_by_s": 200.0}})
+        assert "bo-key-goal\"" in replay.replay_section(d.load(), sc)
 
 
 def _synthetic_campaign(out: Path, runs: int = 100) -> Path:
@@ -308,7 +314,7 @@ def test_size_budget_100_runs_5_cases(tmp_path):
     data = len(replay._json(p))
     # Every run of every case is embedded, and the whole page (figures included) fits.
     assert p["runs"] == list(range(100)) and len(p["cases"]) == 5
-    assert "Embedded: runs 0–99 of 100 (all), 5 cases, 181 steps" in page
+    assert "Embedded: runs 0–99 of 100 (all), 5 cases, 180 steps" in page
     assert size < 5_000_000, f"report.html is {size / 1e6:.2f} MB (replay data {data / 1e6:.2f})"
     assert data < replay.MAX_BYTES
 
@@ -381,6 +387,34 @@ def _assert_state(st: dict, ds: xr.Dataset, case: int, run: int, step: int) -> N
     assert float(st["pcrlbKm"]) == pytest.approx(float(sel["pcrlb_run"]), rel=6e-5)
 
 
+def _swatch(r: _Replay, key: str) -> list[int]:
+    """RGB of a legend swatch's computed background."""
+    css = r.page.eval_on_selector(f"#bo-replay .bo-key-{key}",
+                                  "el => getComputedStyle(el).backgroundColor")
+    return [int(v) for v in css[css.index("(") + 1 : css.index(")")].split(",")[:3]]
+
+
+@pytest.mark.slow
+def test_replay_in_chromium_labels_a_short_mission_of_half_second_steps(context, tmp_path):
+    # 20 s in steps of 0.5 s: the time readout keeps the half second (it rounded 19.5 s
+    # to "20 s (0:20)", and 59.5 s to "0:60"), and the chart's time ticks every 0.05 min
+    # are labelled apart (one decimal printed 0.0, 0.1, 0.1, 0.2, ...).
+    sc = bo.parse_scenario({**STATIC, "name": "short", "duration_s": 20.0, "dt_s": 0.5,
+                            "planner": {"horizon_s": 1.0, "replan_every_s": 1.0}})
+    out = tmp_path / "short"
+    run_campaign(sc, runs=1, seed=0, cases=[("fixed", "ckf")], workers=1, out=out)
+    report.write_report(out)
+    r = _Replay(context, out / "report.html")
+    r.ready()
+    r.slide(39)
+    assert r.page.inner_text("#bo-replay [data-readout=time]") == "19.5 s (0:19.5), step 39 of 40"
+    ticks = r.state()["chartTicks"].split("|")
+    assert ticks[:3] == ["0.00 min", "0.05 min", "0.10 min"]
+    assert len(set(ticks)) == len(ticks)
+    assert r.errors == []
+    r.page.close()
+
+
 def test_console_errors_are_caught(context, tmp_path):
     # The error check itself must be able to fail.
     bad = tmp_path / "bad.html"
@@ -406,6 +440,9 @@ def test_replay_in_chromium_multi_case(context, campaign_dir, ds):
     # colour (fixed: purple), the estimate's cross in black.
     colour = _rgb(bo.plots.STRATEGY_COLOURS["fixed"])
     assert r.pixel(float(st["observerPx"]), float(st["observerPy"])) == colour
+    # The legend's observer swatch is the drawn case's colour (it was mdp's green).
+    assert _swatch(r, "observer") == colour
+    assert r.page.inner_text("#bo-replay [data-readout=time]") == "70 s (1:10), step 7 of 20"
     assert r.pixel(float(st["estimatePx"]), float(st["estimatePy"])) == [0, 0, 0]
     # The keyboard moves the slider one step.
     r.page.focus("#bo-replay [data-role=step]")
@@ -418,6 +455,7 @@ def test_replay_in_chromium_multi_case(context, campaign_dir, ds):
     st = r.state()
     _assert_state(st, ds, 2, 2, 8)
     assert st["caseLabel"] == "random × ekf"
+    assert _swatch(r, "observer") == _rgb(bo.plots.STRATEGY_COLOURS["random"])
     assert float(st["threatKm"]) == pytest.approx(
         float(bo.threats.min_threat_distance(ds["observer"].values[2, 2, 8],
                                              bo.parse_scenario(SCENARIO).threat_field())),

@@ -529,6 +529,8 @@ _LEGEND = (
     ("estimate", "estimate, its path (dashed) and 2σ error ellipse"),
     ("bearing", "measured bearing line"),
     ("threat", "threat: keep-out disc, d_lim cut-off circle (dotted), potential V (shade)"),
+    ("goal", "final waypoint: its radius and a star, filled once this run's observer arrived "
+             "by the deadline"),
 )
 
 
@@ -565,7 +567,7 @@ def replay_section(
     runs = payload["runs"]
     notes = [
         f"Embedded: {runs_text(runs, payload['runs_total'])}, {len(payload['cases'])} "
-        f"case{'s' if len(payload['cases']) != 1 else ''}, {payload['steps'] + 1} steps "
+        f"case{'s' if len(payload['cases']) != 1 else ''}, {payload['steps']} steps "
         f"({_size(len(data))} of data; positions to 0.1 m).",
         "The map shows the run up to the current step; the chart below it this run's "
         "position error against the RMSE and PCRLB over all "
@@ -585,8 +587,10 @@ def replay_section(
         hidden.add("others")
     if not payload["threats"]:
         hidden.add("threat")
+    if payload["goal"] is None:
+        hidden.add("goal")
     legend = "".join(
-        f'<li><span class="bo-key bo-key-{k}"></span>{html.escape(t)}</li>'
+        f'<li><span class="bo-key bo-key-{k}" data-key="{k}"></span>{html.escape(t)}</li>'
         for k, t in _LEGEND if k not in hidden
     )
     steps = payload["steps"]

@@ -72,10 +72,16 @@
     return v.toPrecision(3) + " km";
   }
 
-  function fmtTime(t) {
-    var m = Math.floor(t / 60), s = t - 60 * m;
-    return t.toFixed(0) + " s (" + m + ":" + (s < 10 ? "0" : "") + s.toFixed(0) + ")";
+  // Rounded once, to the step's precision (tenths for a fractional step), before the
+  // split into minutes and seconds: 59.5 s is "59.5 s (0:59.5)", never "0:60".
+  function fmtTime(t, decimals) {
+    var f = Math.pow(10, decimals), v = Math.round(t * f) / f;
+    var m = Math.floor(v / 60), s = Math.round((v - 60 * m) * f) / f;
+    return v.toFixed(decimals) + " s (" + m + ":" + (s < 10 ? "0" : "") +
+      s.toFixed(decimals) + ")";
   }
+
+  function tickDecimals(tick) { return Math.max(0, -Math.floor(Math.log10(tick) + 1e-9)); }
 
   function deg(rad) { return rad * 180 / Math.PI; }
 
@@ -107,6 +113,16 @@
       compare: root.querySelector("[data-role=compare]"),
       fit: root.querySelector("[data-role=fit]")
     };
+    var legend = {
+      observer: root.querySelector("[data-key=observer]"),
+      others: root.querySelector("[data-key=others]")
+    };
+    // As many decimals as the step times need (0 for whole seconds, at most 3).
+    var timeDecimals = [0, 1, 2, 3].find(function (d) {
+      var f = Math.pow(10, d);
+      return P.time_s.every(function (t) { return Math.abs(t * f - Math.round(t * f)) < 1e-6; });
+    });
+    if (timeDecimals === undefined) { timeDecimals = 3; }
     var readout = {};
     root.querySelectorAll("[data-readout]").forEach(function (el) {
       readout[el.dataset.readout] = el;
@@ -414,11 +430,14 @@
       }
       var tick = niceStep(T / 60 / 6);  // minutes
       g.textAlign = "center";
+      var ticks = [];
       for (var t = 0; t <= T / 60 + 1e-9; t += tick) {
-        var label = t.toFixed(tick < 1 ? 1 : 0) + " min";
+        var label = t.toFixed(tickDecimals(tick)) + " min";
+        ticks.push(label);
         var half = g.measureText(label).width / 2;
         g.fillText(label, Math.min(Math.max(cx(60 * t), half), w - half), h - 6);
       }
+      root.dataset.chartTicks = ticks.join("|");
       g.textAlign = "start";
       g.fillText("km (log)", left + 4, top + 10);
       series.forEach(function (s) {
@@ -471,7 +490,7 @@
       var k = S.k, c = S.c, r = S.r;
       var range = Math.hypot(st.truth[0] - st.obs[0], st.truth[1] - st.obs[1]);
       var pcrlb = get("pcrlb", c, r, k);
-      readout.time.textContent = fmtTime(P.time_s[k]) + ", step " + k + " of " + K;
+      readout.time.textContent = fmtTime(P.time_s[k], timeDecimals) + ", step " + k + " of " + K;
       readout.range.textContent = fmtKm(range);
       readout.error.textContent = fmtKm(err[k]);
       readout.pcrlb.textContent = fmtKm(pcrlb);
@@ -489,6 +508,14 @@
       readout.bearing.textContent = isFinite(st.theta)
         ? deg(st.theta).toFixed(2) + "° clockwise from north" : "none at step 0";
       ui.step.value = String(k);
+      // The legend's observer swatch is the drawn case's colour; "others" the others'.
+      if (legend.observer) { legend.observer.style.background = P.cases[c].colour; }
+      if (legend.others) {
+        var rest = P.cases.filter(function (_, i) { return i !== c; }).slice(0, 2)
+          .map(function (o) { return o.colour; });
+        legend.others.style.background = rest.length > 1
+          ? "linear-gradient(90deg, " + rest[0] + " 50%, " + rest[1] + " 50%)" : rest[0];
+      }
       ui.play.textContent = S.playing ? "❚❚ pause" : "▶ play";
       ui.play.setAttribute("aria-label", S.playing ? "pause" : "play");
       var ds = root.dataset;
