@@ -42,6 +42,37 @@ def _plans(problem, mean, cov, xy, course, remaining_s, repeats):
     return statistics.median(walls), breakdown, nodes, p
 
 
+def _merging_loss(problem, mean, cov, xy, course, remaining_s, seeds=(1, 2, 3, 4, 5)) -> str:
+    """What merging costs the root decision at 5 steps: the exact tree's value of the
+    merged plan's choice, against the exact optimum, plan by plan on the same seed."""
+    merged_p = dataclasses.replace(problem, horizon=5)
+    exact_p = dataclasses.replace(merged_p, lattice_km=0.0)
+    ranks, shares, relative = [], [], []
+    for seed in seeds:
+        exact = plan(mean, cov, xy, course, exact_p, remaining_s=remaining_s,
+                     rng=np.random.default_rng(seed)).root_values
+        merged = plan(mean, cov, xy, course, merged_p, remaining_s=remaining_s,
+                      rng=np.random.default_rng(seed)).root_values
+        finite = exact[np.isfinite(exact)]
+        choice = int(np.argmax(merged))
+        # Rank 1 = the exact optimum; the loss as a share of the spread of the values.
+        ranks.append(int(np.sum(finite > exact[choice])) + 1)
+        spread = finite.max() - finite.min()
+        shares.append((exact.max() - exact[choice]) / spread if spread > 0 else 0.0)
+        relative.append((exact.max() - exact[choice]) / abs(exact.max()))
+    n = int(np.isfinite(exact).sum())
+    return (
+        f"Value lost by merging ({problem.lattice_km:g} km lattice) at 5 steps, each plan "
+        f"pair on the same quantization seed ({len(seeds)} seeds): the merged plan's root "
+        f"choice ranks {', '.join(map(str, ranks))} of the {n} actions by the exact tree's "
+        f"values (1 = the exact optimum); it loses "
+        f"{', '.join(f'{100 * s:.0f}' for s in shares)} % of the spread between the best and "
+        f"the worst action, which is {max(relative):.1e} of the best value at most: at this "
+        "start (141 km from the target) the actions' values nearly tie, and the merge "
+        "noise decides."
+    )
+
+
 def _information_alone(p) -> float:
     """Median time of the information term alone over the plan's tree (unfused kernel)."""
     levels, grids = p.levels, p.quantization.grids
@@ -105,11 +136,7 @@ def _main() -> str:
          "(information alone)", "root", "nodes", "peak MiB"],
         rows,
     )
-    exact = results["exact tree, 5 steps"].root_values
-    merged = results["merged, 5 steps"].root_values
-    choice = int(np.argmax(merged))
-    finite = exact[np.isfinite(exact)]
-    loss = exact.max() - exact[choice]
+    merge_note = _merging_loss(problem, mean, cov, xy, course, remaining)
     goal = float(rows[0][1])
     run_rows = []
     for label, sc in (("default", scenario), ("paper", paper_scenario)):
@@ -128,11 +155,7 @@ def _main() -> str:
         f"Goal ≤ 50 ms per plan at H = 12, N = 32, 7 actions (the paper's planner) on one "
         f"core: measured {goal:.1f} ms "
         f"({'met' if goal <= 50 else f'{goal / 50:.1f}x over'}).",
-        f"Value lost by merging ({problem.lattice_km:g} km lattice) at 5 steps, same "
-        f"quantization seed: the merged plan picks action {choice}, worth {loss:.3g} less "
-        f"than the exact optimum; the seven exact root values span "
-        f"{finite.max() - finite.min():.3g} around {np.median(finite):.4g} "
-        f"(a relative loss of {loss / abs(np.median(finite)):.1e}).",
+        merge_note,
     ]
     notes.append(
         f"Goal: a whole 30-min run's planning ≤ 3 s; default planner measured "

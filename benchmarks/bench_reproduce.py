@@ -38,11 +38,13 @@ GOAL_S = 600.0
 COST_RUNS = 3
 
 
-def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]]:
+def case_costs(runs: int = COST_RUNS, campaign_runs: int = 100
+               ) -> tuple[list[list[str]], dict[str, float]]:
     """Seconds of one core per run of every case of the reproduction, and of the limit.
 
-    Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`; once for
-    the runs of a scenario whose runs share it, as a campaign does) and
+    Each scenario's planning limit (:func:`bearingsonly.simulation.run_limit`; for a
+    scenario whose runs share it, one limit per worker process of a campaign of
+    ``campaign_runs`` runs, as the campaign engine computes it) and
     every case (:func:`bearingsonly.simulation.simulate`) on the first ``runs`` seeds
     of the reproduction, in this process (one core), after a warm-up run; the mean per
     run. The three-target sum campaign and the ε sweep fly the same planners.
@@ -66,12 +68,15 @@ def case_costs(runs: int = COST_RUNS) -> tuple[list[list[str]], dict[str, float]
         warm = run_seed(0, runs)
         run_limit(scenario, target_world_draws(scenario, warm))
         t0 = time.perf_counter()
-        if limit_shared_by_runs(scenario):  # a campaign computes it once (montecarlo.runs)
+        if limit_shared_by_runs(scenario):
+            # A campaign computes it once per worker process (montecarlo.runs caches it).
             limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, 0)))] * runs
+            workers = min(len(os.sched_getaffinity(0)), campaign_runs)
+            costs = {"limit": (time.perf_counter() - t0) * workers / campaign_runs}
         else:
             limits = [run_limit(scenario, target_world_draws(scenario, run_seed(0, r)))
                       for r in range(runs)]
-        costs = {"limit": (time.perf_counter() - t0) / runs}
+            costs = {"limit": (time.perf_counter() - t0) / runs}
         for strategy, filt in cases_for(name):
             simulate(scenario, strategy, filt, warm, limit=limits[0])
             t0 = time.perf_counter()
@@ -112,7 +117,7 @@ def _cost_section(runs: int) -> str:
     """Markdown of :func:`case_costs`, against the goal's budget per run of ``runs``."""
     from bearingsonly.scenarios import resolve_scenario
 
-    rows, kinds = case_costs()
+    rows, kinds = case_costs(campaign_runs=runs)
     width = resolve_scenario(SCENARIOS[0]).planner.limit_width
     total = sum(kinds.values())
     cpus = len(os.sched_getaffinity(0))
@@ -155,8 +160,15 @@ def render(timings: dict) -> str:
     names = list(dict.fromkeys(s["scenario"] for s in stages if s["stage"] == "campaign"))
     # The reproduction adds stages of its own (the three-target sum campaign, the ε sweep).
     full = timings["runs"] == 100 and set(SCENARIOS) <= set(names)
-    verdict = ("met" if total <= GOAL_S else f"NOT met ({total / GOAL_S:.1f}x over)") if full \
-        else "not judged: this is not the full reproduction (every built-in, 100 runs)"
+    # A resumed reproduction reuses finished runs: its time is not the goal's.
+    reused = sum(int(s.get("reused_runs", 0)) for s in stages if s["stage"] == "campaign")
+    if not full:
+        verdict = "not judged: this is not the full reproduction (every built-in, 100 runs)"
+    elif reused:
+        verdict = (f"not judged: a resumed reproduction ({reused} runs reused from an "
+                   "earlier one, not computed)")
+    else:
+        verdict = "met" if total <= GOAL_S else f"NOT met ({total / GOAL_S:.1f}x over)"
     lines = [
         f"`bearingsonly reproduce --runs {timings['runs']}` (seed {timings['seed']}, workers "
         f"{timings['workers'] or 'default: every CPU'}, scenarios {', '.join(names)}): "

@@ -94,8 +94,12 @@ def _rmse(e: np.ndarray) -> np.ndarray:
 
 
 def _p95(e: np.ndarray) -> np.ndarray:
-    """p95 final error over the runs of ``e (T, ..., R)``; the worst target's."""
-    return np.percentile(e, 95, axis=-1).max(axis=0)
+    """p95 final error over the runs of ``e (T, ..., R)`` of the worst target: the one
+    with the largest RMSE in that sample, as ``summary.json``'s ``final_error_p95_km``
+    (the largest per-target p95 can be another target's)."""
+    worst = np.sqrt(np.mean(e * e, axis=-1)).argmax(axis=0)  # (...)
+    p95 = np.percentile(e, 95, axis=-1)  # (T, ...)
+    return np.take_along_axis(p95, worst[None], axis=0)[0]
 
 
 def comparison_rows(per_run: dict[str, dict]) -> list[list[str]]:
