@@ -110,14 +110,24 @@ def test_first_bound_is_the_prior_and_forms_are_chosen_by_q():
     P0 = np.diag([100.0, 100.0, 1e-4, 1e-4])
     motion = ConstantVelocity(10.0, 1e-9)
     truth = cv_truth(motion, [50.0, 50.0, -0.01, 0.0], K)
+    bounds = {}
     for form in ("auto", "information", "covariance"):
         b = pcrlb(truth, obs, motion, BearingSensor(SIGMA), P0, form=form)
         assert b.shape == (K + 1, 4, 4)
         np.testing.assert_array_equal(b[0], P0)
-    # The information form needs Q⁻¹: a static target (Q = 0) must say so.
+        bounds[form] = b
+    # "auto" is the information form when Q is invertible (bit for bit), which differs
+    # from the covariance form in the last digits (cancellation against Q⁻¹ ~ 1e9).
+    np.testing.assert_array_equal(bounds["auto"], bounds["information"])
+    assert not np.array_equal(bounds["auto"], bounds["covariance"])
+    # The information form needs Q⁻¹: a static target (Q = 0) must say so, and there
+    # "auto" is the covariance form.
+    static = np.full((K + 1, 2), 30.0)
     with pytest.raises(ValueError, match="invertible Q"):
-        static = np.full((K + 1, 2), 30.0)
         pcrlb(static, obs, StaticTarget(), BearingSensor(SIGMA), np.eye(2), form="information")
+    np.testing.assert_array_equal(
+        pcrlb(static, obs, StaticTarget(), BearingSensor(SIGMA), np.eye(2), form="auto"),
+        pcrlb(static, obs, StaticTarget(), BearingSensor(SIGMA), np.eye(2), form="covariance"))
 
 
 def test_information_and_covariance_forms_agree_for_well_scaled_q():

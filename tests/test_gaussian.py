@@ -20,8 +20,10 @@ def test_jitter_goes_only_to_the_matrix_that_needs_it():
     # batch used to get the jitter when one member failed).
     assert np.array_equal(L[0], np.linalg.cholesky(good))
     assert np.array_equal(L[2], np.linalg.cholesky(good))
-    # The singular one is factored with a jitter of 1e-12 (or 1e-9) of its variance.
-    assert np.allclose(L[1] @ L[1].T, singular, atol=1e-6)
+    # The singular one is factored with the first jitter, 1e-12 of its largest variance
+    # (1): L Lᵀ = singular + 1e-12 I, to the rounding of 1 + 1e-12 (~1e-16).
+    np.testing.assert_allclose(L[1] @ L[1].T - singular, 1e-12 * np.eye(2), rtol=0,
+                               atol=1e-15)
 
 
 def test_not_positive_definite_and_not_finite_are_errors():

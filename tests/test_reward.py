@@ -21,6 +21,7 @@ from bearingsonly.reward import (
     RewardModel,
     accumulated_information,
     accumulated_threat_cost,
+    closing_terminal_reward,
     information_rate_perpendicular,
     stage_reward,
     terminal_reward,
@@ -289,6 +290,10 @@ def test_threat_term_far_from_threat_is_eps_v_dt():
     m = RewardModel(sigma=SIGMA, epsilon=0.001, threats=threats)
     r = stage_reward(m, [-0.05, 0.0], 0.0, 0.1, 1.0, [50.0, 0.0], [0.0, 0.0])
     np.testing.assert_allclose(r.threat, 0.001 * (1 / 15.0) * 1.0, rtol=1e-4)
+    # The stage reward (23) is the information minus the threat: the leg is radial to
+    # the target (no bearing change, no information), so it is -ε V dt.
+    assert r.information == 0.0
+    np.testing.assert_allclose(r.total, -0.001 / 15.0, rtol=1e-4)
     # Beyond d_lim the threat costs nothing.
     r = stage_reward(m, [0.0, -10.0], 0.0, 0.1, 10.0, [50.0, 0.0], [0.0, 0.0])
     assert r.threat == 0.0
@@ -463,3 +468,58 @@ def test_reward_model_defaults():
     # ∫|dθ| in rad becomes degrees times 180/π, then divides by σ_deg² = 0.25 deg²:
     # coefficient (180/π) / 0.25 = 229.18 per rad km^-2 (hand).
     np.testing.assert_allclose(m.information_coefficient, DEG_PER_RAD / 0.25, rtol=1e-13)
+
+
+def _flown_closing_information(d: float, T: float, v: float, rf: float, alpha: float,
+                               dt: float = 1e-3) -> float:
+    """∫|dθ|/r² of the flight the closing value describes, flown in the plane.
+
+    A static target at the origin, the observer ``d`` km east of it, heading ``alpha``
+    off the line of sight toward the target (the heading recomputed at every step's
+    midpoint, positions in Cartesian coordinates) until the range falls to ``rf``
+    (the crossing interpolated), then on the orbit of radius ``rf``, where the bearing
+    turns at ``v / rf`` for the time left. The bearing change of each step comes from
+    the positions (``atan2``), not from a formula for its rate.
+    """
+    import math
+
+    x, y, t, total = max(d, rf), 0.0, 0.0, 0.0
+    while t < T:
+        r = math.hypot(x, y)
+        if r <= rf:
+            break
+        h = min(dt, T - t)
+
+        def heading(px: float, py: float) -> float:
+            return math.atan2(-py, -px) + alpha  # toward the target, alpha off
+
+        hm = heading(x + 0.5 * h * v * math.cos(heading(x, y)),
+                     y + 0.5 * h * v * math.sin(heading(x, y)))
+        nx, ny = x + h * v * math.cos(hm), y + h * v * math.sin(hm)
+        rn = math.hypot(nx, ny)
+        dtheta = abs(math.remainder(math.atan2(ny, nx) - math.atan2(y, x), 2 * math.pi))
+        if rn < rf:  # arrive inside this step: keep the part down to rf
+            share = (r - rf) / (r - rn)
+            total += share * dtheta / (0.5 * (r + rf)) ** 2
+            t += share * h
+            break
+        total += dtheta / (0.5 * (r + rn)) ** 2
+        x, y, t = nx, ny, t + h
+    return total + max(T - t, 0.0) * v / rf**3
+
+
+@pytest.mark.parametrize(("d", "T"), [(10.0, 30.0), (10.0, 5000.0), (0.5, 100.0)])
+def test_closing_terminal_value_is_the_information_of_the_flight_it_describes(d, T):
+    # The default planner's terminal value J_N (closing_terminal_reward) against the
+    # flight itself, integrated in the plane: approach only (30 s), approach then orbit
+    # (5000 s: the orbit term dominates) and a start inside the orbit (d < r_f counts
+    # as r_f: the orbit alone, v T / r_f³). It had been compared only with its compiled
+    # twin, which shares its formula. Midpoint steps of 1 ms: the error is ~1e-8.
+    model = RewardModel(sigma=np.deg2rad(0.5), angle_unit="rad")
+    v, rf, alpha = 0.1, 1.0, np.deg2rad(45.0)
+    expected = model.information_coefficient * _flown_closing_information(d, T, v, rf, alpha)
+    got = float(closing_terminal_reward(model, d, v, T, rf, 45.0))
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+    if d < rf:
+        np.testing.assert_allclose(got, model.information_coefficient * v * T / rf**3,
+                                   rtol=1e-12)

@@ -108,9 +108,16 @@ def test_the_mdp_plans_on_the_logdet_reward():
     cov = np.diag([25.0, 1.0, 1e-6, 1e-6])
     result = plan(mean, cov, np.zeros(2), 0.0, p, remaining_s=0.0,
                   rng=np.random.default_rng(0))
-    best = int(np.argmax(result.root_values))
-    assert np.isfinite(result.root_values).all()
-    assert abs(p.actions[best]) > 0.0  # turns off the line of sight
+    values = result.root_values
+    best = int(np.argmax(values))
+    straight = int(np.flatnonzero(p.actions == 0.0)[0])
+    # Every bearing gains log(1 + hᵀPh/σ²) > 0 nats, three legs of them (measured 7.40-
+    # 7.44 nats); the best turn off the line of sight gains more than flying straight at
+    # the estimate (by 0.025 nats on this seed, 0.019-0.027 on others): a reward that
+    # returned nothing, with every value equal, passed the old test (argmax picked -60°).
+    assert np.all(np.isfinite(values)) and np.all(values > 3.0)
+    assert abs(p.actions[best]) > 0.0
+    assert values[best] - values[straight] > 0.01
 
 
 def test_scenario_reward_name_is_validated():
