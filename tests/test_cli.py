@@ -442,3 +442,18 @@ def test_natural_order():
     assert sorted(names, key=_natural_key) == [
         "scenario1", "scenario4", "scenario4b", "scenario5", "scenario10"
     ]
+
+
+def test_a_closed_stdout_stops_quietly_with_the_sigpipe_status():
+    # `bearingsonly scenarios | head -1`: the reader closes the pipe. With unbuffered
+    # output (PYTHONUNBUFFERED, as on the CI machine) the next print met the closed pipe
+    # and the command printed a BrokenPipeError traceback. The read end is closed before
+    # the interpreter starts, so the first print fails every time.
+    read, write = os.pipe()
+    os.close(read)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.run([sys.executable, "-m", "bearingsonly", "scenarios"], stdout=write,
+                          stderr=subprocess.PIPE, text=True, env=env, timeout=120, check=False)
+    os.close(write)
+    assert proc.returncode == 128 + signal.SIGPIPE
+    assert proc.stderr == ""

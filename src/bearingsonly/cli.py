@@ -415,3 +415,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             return handler(args)
     except _UsageError as exc:
         return _fail(str(exc))
+    except BrokenPipeError:
+        return _closed_stdout()
+
+
+def _closed_stdout() -> int:
+    """The reader of standard output went away (``bearingsonly scenarios | head -1``):
+    stop quietly with the status of a process killed by SIGPIPE, as Unix tools do. Output
+    still buffered would fail again at the interpreter's exit, so it goes to /dev/null."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout without a file descriptor (captured)
+        pass
+    finally:
+        os.close(devnull)
+    return 128 + signal.SIGPIPE
