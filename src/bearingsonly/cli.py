@@ -27,7 +27,8 @@ files would not fit in memory or on disk, a ``report`` directory that is not a
 readable finished campaign), reported in one line on standard error before anything
 is written; 1 when a run fails (the finished runs are
 kept: continue with ``--resume``); 130 when interrupted (Ctrl-C) and 143 when
-terminated (SIGTERM): both stop the worker processes first and keep the finished runs.
+terminated (SIGTERM): both stop the worker processes first and keep the finished runs;
+141 when the reader of standard output closed it (``bearingsonly scenarios | head -1``).
 
 Decision: ``--workers`` and ``--scheduler`` exclude each other (with a cluster its
 workers run the campaign), rather than one silently ignoring the other.
