@@ -155,3 +155,18 @@ def test_range_prior_redraws_ranges_at_or_below_the_minimum():
         np.testing.assert_array_equal(a.truth, b.truth)  # the other draws come first
     with pytest.raises(ValueError, match="range_min_km"):
         world_draws(s.with_overrides({"filter.range_min_km": 100.0}), run_seed(0, 0))
+
+
+def test_scripted_keeps_the_standoff_when_its_course_is_not_an_action():
+    # Six actions (no zero turn): holding the course is a turn outside the action set,
+    # which was tested against the keep-out radii and the goal only, so the observer flew
+    # straight at the target, 0.30 km from it against a 3 km stand-off. Now it keeps the
+    # stand-off discs of every strategy (estimate + 2σ; the truth's range stays > 3 km).
+    s = bo.parse_scenario({
+        "name": "so", "duration_s": 300.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [10.0, 0.3]},
+        "observer": {"position_km": [0.0, 0.0], "course_deg": 0.0, "actions": 6},
+        "filter": {"position_std_km": 0.05}, "mission": {"standoff_km": 3.0}})
+    run = bo.simulate(s, "scripted", "ckf", 0)
+    ranges = np.hypot(*(run.observer - run.truth[:, :2]).T)[1:]
+    assert ranges.min() > 3.0

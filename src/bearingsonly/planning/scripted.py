@@ -24,16 +24,17 @@ import numpy as np
 
 from bearingsonly.models.observer import observer_step
 from bearingsonly.planning.mdp import PlanningProblem
-from bearingsonly.planning.mission import reachable
+from bearingsonly.planning.mission import reachable, standoff_detour_km
 from bearingsonly.planning.strategies import (
     SAFETY_LOOKAHEAD,
     Decision,
     DecisionContext,
+    _viability,
     allowed_actions,
     escape_action,
-    viable_actions,
+    standoff_discs,
 )
-from bearingsonly.threats import leg_feasible
+from bearingsonly.threats import ThreatField, leg_feasible
 from bearingsonly.units import wrap_angle
 
 __all__ = ["SCRIPTED_ACTION", "ScriptedStrategy", "scripted_course"]
@@ -87,18 +88,26 @@ class ScriptedStrategy:
             if feasible[same[0]]:
                 return Decision(int(same[0]), time.perf_counter() - start)
         else:
-            # A turn outside the action set: the same test as feasible_actions, its
-            # leg clear and a clear continuation from where it ends, and with a
-            # mission the goal still reachable from that end.
+            # A turn outside the action set: the same tests as allowed_actions, its
+            # leg clear and a clear continuation from where it ends, of the keep-out
+            # radii and (with a mission) of the stand-off discs, and the goal still
+            # reachable from that end.
             end = observer_step(ctx.observer_xy, goal, p.speed, p.dt)
             m = p.mission
+            discs, _, radius = standoff_discs(ctx, p) if m is not None else ([], None, 0.0)
             reach = (
                 m is None or ctx.goal_reached
                 or bool(reachable(m, end, goal, (ctx.step + 1) * p.dt, p.speed, p.dt,
-                                  p.max_turn))
+                                  p.max_turn, standoff_detour_km(radius)))
             )
-            if reach and bool(np.all(leg_feasible(ctx.observer_xy, end, p.reward.threats))) and (
-                viable_actions(end, goal, p, SAFETY_LOOKAHEAD - 1).any()
+            keep = p.reward.threats
+            if discs:
+                keep = ThreatField(
+                    centres=np.vstack([keep.centres, *(c.reshape(1, 2) for c, _ in discs)]),
+                    d_lim=np.append(keep.d_lim, np.ones(len(discs))),
+                    keepout=np.append(keep.keepout, [r for _, r in discs]))
+            if reach and bool(np.all(leg_feasible(ctx.observer_xy, end, keep))) and (
+                _viability(end, goal, p, SAFETY_LOOKAHEAD - 1, discs)[0].any()
             ):
                 return Decision(SCRIPTED_ACTION, time.perf_counter() - start, course=goal)
         # The script would enter a keep-out radius: the feasible action nearest to it.

@@ -396,23 +396,7 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     new_course = wrap_angle(ctx.course + p.actions)
     ends = observer_step(ctx.observer_xy, new_course, p.speed, p.dt)
     clear = np.ones_like(feasible)
-    centres, discs, radius = [], [], 0.0
-    for mean, cov in ctx.targets or ((ctx.mean, ctx.cov),):
-        velocity = state_velocity(mean)
-        r = standoff_radius(m, cov, velocity, p.dt)
-        if r <= 0:
-            centres.append(mean[:2])
-            continue
-        # The stand-off disc is kept out of like a keep-out radius, with the same
-        # lookahead, and widened by the target's motion over the lookahead legs: a
-        # one-leg test against the disc at the leg's end let greedy fly to the edge of
-        # a disc that then moved onto it (7 run-steps inside the true stand-off in 50
-        # runs of scenario4_goal).
-        centres.append(mean[:2] + velocity * p.dt)
-        drift = float(np.hypot(*velocity)) * SAFETY_LOOKAHEAD * p.dt
-        discs.append((centres[-1], r + drift))
-        radius = max(radius, r)
-    centre = np.array(centres)
+    discs, centre, radius = standoff_discs(ctx, p)
     if discs:
         viable, leg_ok = _viability(ctx.observer_xy, ctx.course, p, SAFETY_LOOKAHEAD, discs)
         clear = viable if viable.any() else leg_ok
@@ -433,6 +417,36 @@ def allowed_actions(ctx: DecisionContext, problem: PlanningProblem) -> NDArray[n
     homing = np.zeros_like(feasible)
     homing[int(np.argmin(np.where(feasible, need, np.inf)))] = True
     return homing
+
+
+def standoff_discs(
+    ctx: DecisionContext, problem: PlanningProblem
+) -> tuple[list[tuple[NDArray[np.float64], float]], NDArray[np.float64], float]:
+    """The mission's stand-off discs around the target estimates, as strategies keep them.
+
+    Returns the discs ``(centre, radius)`` (each estimate predicted one leg ahead, the
+    radius :func:`.mission.standoff_radius` widened by the target's motion over the
+    lookahead legs), every target's centre ``(T, 2)`` and the largest radius (0 without
+    a stand-off).
+    """
+    m, p = problem.mission, problem
+    centres, discs, radius = [], [], 0.0
+    for mean, cov in ctx.targets or ((ctx.mean, ctx.cov),):
+        velocity = state_velocity(mean)
+        r = standoff_radius(m, cov, velocity, p.dt) if m is not None else 0.0
+        if r <= 0:
+            centres.append(mean[:2])
+            continue
+        # The stand-off disc is kept out of like a keep-out radius, with the same
+        # lookahead, and widened by the target's motion over the lookahead legs: a
+        # one-leg test against the disc at the leg's end let greedy fly to the edge of
+        # a disc that then moved onto it (7 run-steps inside the true stand-off in 50
+        # runs of scenario4_goal).
+        centres.append(mean[:2] + velocity * p.dt)
+        drift = float(np.hypot(*velocity)) * SAFETY_LOOKAHEAD * p.dt
+        discs.append((centres[-1], r + drift))
+        radius = max(radius, r)
+    return discs, np.array(centres), radius
 
 
 def _farthest(
