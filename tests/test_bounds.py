@@ -231,3 +231,23 @@ def test_ckf_rmse_is_not_below_the_pcrlb():
     ratio = mse / bound2
     assert np.sqrt(ratio).min() >= 0.9, np.sqrt(ratio).min()
     assert ratio.mean() >= 0.9, ratio.mean()
+
+
+def test_a_bearing_taken_on_the_target_adds_no_information():
+    # The observer flies along the x axis through a static target at (5, 0) and is on
+    # it at step 5: that bearing is undefined (its Jacobian 0/0), and J became singular,
+    # failing the run (found with dopt, 2 actions). It now adds nothing: P_5 = P_4 for a
+    # static target (F = I, Q = 0), and every other bound is finite.
+    K = 10
+    obs = np.column_stack([np.arange(K + 1, dtype=float), np.zeros(K + 1)])
+    obs[:, 1] += np.where(np.arange(K + 1) == 5, 0.0, 0.3)  # off the axis but at step 5
+    truth = np.tile([5.0, 0.0], (K + 1, 1))
+    b = pcrlb(truth, obs, StaticTarget(), BearingSensor(SIGMA), np.eye(2) * 4.0)
+    assert np.all(np.isfinite(b))
+    np.testing.assert_allclose(b[5], b[4], rtol=1e-12)
+    assert np.trace(b[6]) < np.trace(b[5])  # the next bearing informs again
+    # On it to round-off, as a flown path lands (7e-15 km in the case found): the same.
+    obs[5, 0] += 7e-15
+    np.testing.assert_allclose(
+        pcrlb(truth, obs, StaticTarget(), BearingSensor(SIGMA), np.eye(2) * 4.0), b,
+        rtol=1e-12)

@@ -107,3 +107,19 @@ def test_bearing_range_initialisation():
     # The Gaussian initialisation of the same seed draws the same truth.
     np.testing.assert_array_equal(
         run.truth, bo.simulate(bo.parse_scenario(MOVING), strategy="fixed", seed=2).truth)
+
+
+def test_a_run_whose_observer_lands_on_the_target_completes():
+    # Two actions (±60°) in front of a keep-out disc: dopt's path lands on the static
+    # target at step 50, to 7e-15 km. The run's PCRLB then failed ("Singular matrix");
+    # that bearing now adds no information (bounds.ON_TARGET_KM) and the run completes
+    # with a finite bound.
+    s = bo.parse_scenario({
+        "name": "onto", "duration_s": 520.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [21.0, 0.0]},
+        "observer": {"position_km": [0.0, 0.0], "course_deg": 0.0, "actions": 2},
+        "threats": [{"position_km": [12.0, 0.0], "keepout_km": 2.0}]})
+    run = bo.simulate(s, "dopt", "ckf", 0)
+    ranges = np.hypot(*(run.observer - run.truth[:, :2]).T)
+    assert ranges[1:].min() < bo.bounds.ON_TARGET_KM  # it does land on the target
+    assert np.all(np.isfinite(run.pcrlb))

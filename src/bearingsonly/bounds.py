@@ -16,7 +16,12 @@ from numpy.typing import NDArray
 from bearingsonly.models.measurement import BearingSensor
 from bearingsonly.models.target import MotionModel
 
-__all__ = ["pcrlb", "position_bound"]
+__all__ = ["ON_TARGET_KM", "pcrlb", "position_bound"]
+
+
+#: Range below which a bearing counts as taken on the target (1 mm): it adds no
+#: information to the bound (:func:`pcrlb`).
+ON_TARGET_KM = 1e-6
 
 
 def pcrlb(
@@ -52,6 +57,8 @@ def pcrlb(
     to cancellation (``Q⁻¹ ~ 1e11`` against ``J ~ 1e-2``), while the
     covariance-prediction form is exact to 1e-12; pass ``form="covariance"`` when
     that matters (plots do not: 5e-5 is far below the Monte Carlo noise).
+    A bearing taken on the target (within :data:`ON_TARGET_KM`) is undefined and adds
+    no information.
 
     Parameters
     ----------
@@ -81,7 +88,14 @@ def pcrlb(
         raise ValueError("the information form of the PCRLB needs an invertible Q")
 
     K = truth.shape[-2] - 1
-    H = sensor.jacobian(truth[..., 1:, :], observer[..., 1:, :])  # (..., K, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        H = sensor.jacobian(truth[..., 1:, :], observer[..., 1:, :])  # (..., K, n)
+    # A bearing taken on the target (within ON_TARGET_KM: an observer that flies onto a
+    # target point lands there to round-off, 7e-15 km in the case found) is undefined:
+    # it adds no information. Its Jacobian, 0/0 or ~1/r, made J singular and the run fail.
+    d = truth[..., 1:, :2] - observer[..., 1:, :]
+    on_target = d[..., 0] ** 2 + d[..., 1] ** 2 < ON_TARGET_KM**2
+    H = np.where(on_target[..., None], 0.0, H)
     info_z = H[..., :, None] * H[..., None, :] / sensor.R  # (..., K, n, n)
     batch = np.broadcast_shapes(truth.shape[:-2], observer.shape[:-2], np.shape(P0)[:-2])
     out = np.empty((*batch, K + 1, n, n))
