@@ -352,3 +352,18 @@ def test_mdp_is_not_worse_than_greedy(threats, tmp_path):
     assert mdp["final_rmse_km"] <= 1.05 * greedy["final_rmse_km"]
     assert mdp["diverged_runs"] == 0
     assert mdp["final_error_max_km"] <= 0.03
+
+
+@pytest.mark.parametrize("strategy", ["fixed", "random", "greedy"])
+def test_a_low_turn_rate_keeps_out_of_a_disc_dead_ahead(strategy):
+    # max_turn 5°: turning round takes 36 legs, and the 3-leg lookahead let fixed,
+    # random and greedy fly at a 5 km disc until no turn could clear it (1.2, 2.4 and
+    # 3.6 km inside). The hard-turn test keeps a clear way round open.
+    s = bo.parse_scenario({
+        "name": "lowturn", "duration_s": 600.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [30.0, 0.0]},
+        "observer": {"position_km": [0.0, 0.0], "course_deg": 0.0, "max_turn_deg": 5.0},
+        "threats": [{"position_km": [15.0, 0.0], "keepout_km": 5.0}]})
+    run = bo.simulate(s, strategy, "ckf", 0)
+    clearance = segment_clearance(run.observer[:-1], run.observer[1:], s.threat_field())
+    assert clearance.min() >= 0.0  # km outside the keep-out circle

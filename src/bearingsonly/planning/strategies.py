@@ -54,6 +54,7 @@ fixed strategy's course) and is made fresh for each run by :func:`make_strategy`
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -264,9 +265,15 @@ def _viability(
     stand-off around each target's estimate, :func:`allowed_actions`).
     """
     A = problem.actions.shape[0]
-    # Only keep-out circles within reach of the lookahead legs matter.
+    turn = problem.max_turn
+    # Legs a hard turn needs to turn the observer round, counted as the lookahead is
+    # (SAFETY_LOOKAHEAD legs after an action; a caller one leg further on passes one
+    # less): more than the lookahead below ±60°, where the hard-turn test below applies.
+    turn_round = math.ceil(np.pi / turn - 1e-9) if turn > 0 and lookahead > 0 else 0
+    turn_round -= SAFETY_LOOKAHEAD - lookahead
+    # Only keep-out circles within reach of the lookahead (or turning) legs matter.
     field = problem.reward.threats.nearby(
-        observer_xy, (lookahead + 1) * problem.speed * problem.dt
+        observer_xy, (max(lookahead, turn_round) + 1) * problem.speed * problem.dt
     ).keepouts()
     discs = [(np.asarray(c, dtype=float).reshape(1, 2), float(r)) for c, r in extra if r > 0]
     if discs:
@@ -280,12 +287,56 @@ def _viability(
     viable = np.zeros(A, dtype=bool)
     leg_ok = np.zeros(A, dtype=bool)
     xy = np.asarray(observer_xy, dtype=float)
+    actions = np.asarray(problem.actions, dtype=float)
     _viability_search(
-        float(xy[0]), float(xy[1]), float(course), np.asarray(problem.actions, dtype=float),
+        float(xy[0]), float(xy[1]), float(course), actions,
         problem.speed * problem.dt, np.ascontiguousarray(field.centres, dtype=float),
         np.asarray(field.keepout, dtype=float), lookahead, viable, leg_ok,
     )
+    if turn_round > lookahead and viable.any():
+        # Below ±60° the lookahead's legs do not turn the observer round: an action must
+        # also leave a clear hard turn (every leg at the largest turn, one way or the
+        # other) that does, which keeps it from flying into a disc it can no longer turn
+        # away from (a sufficient test, linear in its depth).
+        _hard_turn_check(float(xy[0]), float(xy[1]), float(course), actions,
+                         float(actions.min()), float(actions.max()),
+                         problem.speed * problem.dt,
+                         np.ascontiguousarray(field.centres, dtype=float),
+                         np.asarray(field.keepout, dtype=float), turn_round, viable)
     return viable, leg_ok
+
+
+@njit(cache=True, nogil=True)
+def _hard_turn_check(
+    x: float, y: float, course: float, actions: NDArray[np.float64], left: float,
+    right: float, step_km: float, centres: NDArray[np.float64],
+    keepout: NDArray[np.float64], steps: int, viable: NDArray[np.bool_],
+) -> None:
+    """Clear ``viable[a]`` unless, after action ``a``, ``steps`` legs all turning by
+    ``left`` (or all by ``right``) are clear (:func:`_viability`)."""
+    two_pi = 2.0 * np.pi
+    for a in range(actions.shape[0]):
+        if not viable[a]:
+            continue
+        c0 = np.pi - np.mod(np.pi - (course + actions[a]), two_pi)
+        x0 = x + step_km * np.cos(c0)
+        y0 = y + step_km * np.sin(c0)
+        ok = False
+        for turn in (left, right):
+            px, py, c = x0, y0, c0
+            clear = True
+            for _ in range(steps):
+                c = np.pi - np.mod(np.pi - (c + turn), two_pi)
+                nx = px + step_km * np.cos(c)
+                ny = py + step_km * np.sin(c)
+                if not _leg_clear(px, py, nx, ny, centres, keepout):
+                    clear = False
+                    break
+                px, py = nx, ny
+            if clear:
+                ok = True
+                break
+        viable[a] = ok
 
 
 @njit(cache=True, nogil=True)
