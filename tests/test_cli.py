@@ -361,6 +361,12 @@ def test_report_regenerates_from_the_files(capsys, tmp_path, finished):
     assert (out / "report.html").read_text(encoding="utf-8") == page
 
 
+def _edit_summary(d: Path, change) -> None:
+    s = json.loads((d / "summary.json").read_text())
+    change(s)
+    (d / "summary.json").write_text(json.dumps(s))
+
+
 def _truncate(path: Path) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
@@ -380,6 +386,9 @@ def _truncate(path: Path) -> None:
         (lambda d: (d / "summary.json").write_text('{"cases": 5}'),
          "summary.json is not a campaign"),
         (lambda d: (d / "scenario.toml").write_text("duration_s = -1\n"), "scenario.toml"),
+        # Damaged inside its structure: a traceback before (AttributeError).
+        (lambda d: _edit_summary(d, lambda s: s.update(cases=[1, 2])),
+         "summary.json is not a campaign summary"),
     ],
 )
 def test_report_bad_input_exits_2_with_one_line(capsys, tmp_path, finished, damage, reason):
@@ -457,3 +466,38 @@ def test_a_closed_stdout_stops_quietly_with_the_sigpipe_status():
     os.close(write)
     assert proc.returncode == 128 + signal.SIGPIPE
     assert proc.stderr == ""
+
+
+def test_report_that_cannot_be_written_exits_2(capsys, tmp_path, finished):
+    # report.html taken by a directory: IsADirectoryError at the atomic rename was a
+    # traceback.
+    out = tmp_path / "c"
+    shutil.copytree(finished, out)
+    (out / "report.html").unlink(missing_ok=True)
+    (out / "report.html").mkdir()
+    code, stdout, stderr = _run(capsys, "report", out)
+    assert code == 2 and stdout == "" and stderr.count("\n") == 1
+    assert stderr.startswith(f"bearingsonly: error: {out}: cannot write the report: ")
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_out_that_cannot_be_created_exits_2_with_one_line(capsys, tmp_path, toml):
+    # A file on the --out path: NotADirectoryError from mkdir was a traceback.
+    (tmp_path / "afile").write_text("x")
+    out = tmp_path / "afile" / "sub"
+    code, _, stderr = _run(capsys, "run", toml, "--runs", "1", "--strategies", "fixed",
+                           "--workers", "1", "--no-report", "--out", out)
+    assert code == 2 and stderr.count("\n") == 1
+    assert stderr.startswith(f"bearingsonly: error: --out: cannot create {out}: ")
+
+
+def test_too_many_actions_is_one_line_naming_the_key(tmp_path, capsys):
+    # observer.actions = 2**31 made `validate` allocate 16 GiB (OOM-killed); 10**12 a
+    # traceback. The schema caps it at one turn per degree of ±180°.
+    f = tmp_path / "many.toml"
+    f.write_text('name = "many"\nduration_s = 60.0\ndt_s = 10.0\n[target]\n'
+                 'motion = "static"\nposition_km = [10.0, 10.0]\n[observer]\n'
+                 'position_km = [0.0, 0.0]\nactions = 2147483648\n')
+    code, _, stderr = _run(capsys, "validate", f)
+    assert code == 2 and stderr.count("\n") == 1
+    assert "observer.actions" in stderr and "361" in stderr

@@ -11,6 +11,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import shutil
 import signal
 import threading
 from pathlib import Path
@@ -487,3 +488,24 @@ def test_pool_workers_run_one_blas_thread():
         pool.shutdown()
     assert seen == [before or "1"] * 4  # a value the user set is kept
     assert os.environ.get("OMP_NUM_THREADS") == before  # this process's is left alone
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip"])
+def test_a_damaged_run_file_is_computed_again_on_resume(scenario, serial, tmp_path, damage):
+    # A run file cut short (not a zip any more: BadZipFile) or with bytes flipped inside
+    # an array (a CRC error only when the array is read) crashed --resume, and every
+    # later resume the same way. Both now count as unfinished and are computed again.
+    out = tmp_path / "d"
+    shutil.copytree(serial.out, out)
+    path = out / "runs" / "run_000002.npz"
+    data = bytearray(path.read_bytes())
+    if damage == "truncate":
+        data = data[:300]
+    else:
+        mid = len(data) // 2
+        data[mid : mid + 200] = bytes(b ^ 0xFF for b in data[mid : mid + 200])
+    path.write_bytes(bytes(data))
+    (out / "results.nc").unlink()
+    res = run_campaign(scenario, runs=6, seed=11, cases=CASES, workers=1, out=out, resume=True)
+    assert res.computed == 1
+    _assert_same_results(serial.out, out)

@@ -123,3 +123,19 @@ def test_a_run_whose_observer_lands_on_the_target_completes():
     ranges = np.hypot(*(run.observer - run.truth[:, :2]).T)
     assert ranges[1:].min() < bo.bounds.ON_TARGET_KM  # it does land on the target
     assert np.all(np.isfinite(run.pcrlb))
+
+
+def test_a_collapsed_particle_cloud_records_nan_nees_instead_of_failing():
+    # 100 particles, never resampled (threshold 0, allowed): the weights collapse onto
+    # one particle, the cloud's covariance is singular and the NEES solve failed the run
+    # ("Singular matrix"). The NEES is undefined there: NaN, and the run completes.
+    from bearingsonly.montecarlo import run_seed
+
+    s = bo.parse_scenario({
+        "name": "pf", "duration_s": 60.0, "dt_s": 10.0,
+        "target": {"motion": "static", "position_km": [10.0, 10.0]},
+        "observer": {"position_km": [0.0, 0.0]},
+        "filter": {"name": "pf", "particles": 100, "resampling_threshold": 0.0}})
+    run = bo.simulate(s, "fixed", "pf", run_seed(0, 0))
+    assert np.isnan(run.nees).any()
+    assert np.all(np.isfinite(run.estimate))

@@ -307,10 +307,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from bearingsonly.report import CampaignDirError, write_report
 
+    d = Path(args.results_dir)
     try:
-        path = write_report(Path(args.results_dir))
+        path = write_report(d)
     except CampaignDirError as exc:
         return _fail(str(exc))
+    except OSError as exc:  # e.g. report.html is a directory, or the disk is read-only
+        return _fail(f"{d}: cannot write the report: {exc.strerror or exc}")
+    except (ValueError, TypeError, AttributeError, KeyError) as exc:
+        # A summary.json edited or damaged inside its structure (a number that is a
+        # string, a case that is not a table): the report cannot be drawn from it.
+        return _fail(f"{d}: summary.json is not a campaign summary this version can "
+                     f"report ({type(exc).__name__}: {exc})")
     print(path)
     return 0
 

@@ -258,6 +258,9 @@ _Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 _Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
 _NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
 _Count = Annotated[int, Field(strict=True, ge=1)]
+
+#: Largest ``[observer] actions``: one turn per degree of ±180°.
+MAX_ACTIONS = 361
 _Vec2 = Annotated[tuple[_Finite, _Finite], BeforeValidator(_as_pair)]
 
 # Attribute docstrings become the fields' descriptions: the scenario-file reference of the
@@ -332,7 +335,9 @@ class ObserverConfig(BaseModel):
     """Initial course, counter-clockwise from east (27)."""
     max_turn_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)] = 60.0
     """Largest course change per step; the actions spread evenly over ±max_turn_deg."""
-    actions: _Count = 7
+    # At most 361 (every degree of ±180°): the turn set is built as an array before any
+    # memory check, and 2**31 actions allocated 16 GiB in `validate`.
+    actions: Annotated[int, Field(strict=True, ge=1, le=MAX_ACTIONS)] = 7
     """Number of course changes to choose from each step (7: −60°, −40°, …, +60°)."""
     legs: tuple[LegConfig, ...] = ()
     """The script of the ``scripted`` strategy: courses held for durations (whole steps,

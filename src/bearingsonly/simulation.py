@@ -89,6 +89,7 @@ class TargetTrack:
     pcrlb_axis : ndarray, shape (K+1, 2)
         Its per-axis bounds (km).
     nees : ndarray, shape (K+1,)
+        NaN where the filter's covariance is singular (a collapsed particle cloud).
     """
 
     name: str
@@ -490,7 +491,12 @@ def _simulate(
             moments.append((mean, cov))
             estimate[t, k], covariance[t, k] = _pad(mean, cov)
             err = mean - truth[k, : dims[t]]
-            nees[t, k] = err @ np.linalg.solve(cov, err)
+            try:
+                nees[t, k] = err @ np.linalg.solve(cov, err)
+            except np.linalg.LinAlgError:
+                # A collapsed particle cloud (a few particles, no resampling): the NEES
+                # is undefined, not a reason to lose the run.
+                nees[t, k] = np.nan
         if k == K:
             break
         mean, cov = moments[0]

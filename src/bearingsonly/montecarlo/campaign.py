@@ -213,7 +213,10 @@ def run_campaign(
     )
     client = executors.connect(scheduler) if scheduler is not None else None  # before any write
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # a file on the path, a read-only file system, no permission
+            raise CampaignError("out", f"cannot create {out}: {exc.strerror or exc}") from exc
         with locked(out):
             check_out_dir(out, scenario, seed, cases, resume)  # again, now that we hold it
             for name in (_MANIFEST, _SCENARIO, _RESULTS, _SUMMARY):

@@ -10,6 +10,7 @@ import contextlib
 import fcntl
 import json
 import re
+import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -145,14 +146,19 @@ class RunStore:
             return {name: npz[name] for name in (*RUN_VARIABLES, *LIMIT_VARIABLES)}
 
     def _valid(self, run: int) -> bool:
+        """Whether run ``run``'s file is complete: every array reads back (its CRC holds),
+        for this campaign's run and cases. A damaged file counts as unfinished, and is
+        computed again."""
         try:
             with np.load(self.path(run), allow_pickle=False) as npz:
-                return (
-                    {*RUN_VARIABLES, *LIMIT_VARIABLES} <= set(npz.files)
-                    and int(npz["run"]) == run
-                    and np.array_equal(npz["cases"], self.cases)
-                )
-        except (OSError, ValueError, KeyError, EOFError):
+                if not ({*RUN_VARIABLES, *LIMIT_VARIABLES} <= set(npz.files)
+                        and int(npz["run"]) == run
+                        and np.array_equal(npz["cases"], self.cases)):
+                    return False
+                for name in npz.files:  # reading checks every member's CRC
+                    npz[name]
+                return True
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             return False
 
     def finished(self, runs: int) -> list[int]:
