@@ -501,3 +501,11 @@ def test_too_many_actions_is_one_line_naming_the_key(tmp_path, capsys):
     code, _, stderr = _run(capsys, "validate", f)
     assert code == 2 and stderr.count("\n") == 1
     assert "observer.actions" in stderr and "361" in stderr
+
+
+def test_an_empty_filter_list_is_an_error_as_an_empty_strategy_list(capsys, toml):
+    # --filters "" silently meant the scenario's filter, while --strategies "" was an error.
+    for option in ("--filters", "--strategies"):
+        code, _, stderr = _run(capsys, "run", toml, "--runs", "1", option, "")
+        assert code == 2 and stderr.count("\n") == 1
+        assert f"{option}: give a comma-separated list of names" in stderr

@@ -331,3 +331,23 @@ def test_geodesic_is_infinite_where_the_discs_cut_the_goal_off():
     assert np.isinf(d.distance([10.0, 0.0]))
     assert float(d.distance([5.0, 0.1])) == pytest.approx(np.hypot(5.0, 0.1))  # in a disc
     assert float(d.distance([2.0, 0.0])) == pytest.approx(2.0)  # inside the ring, clear
+
+
+def test_a_goal_enclosed_by_keepout_discs_is_one_line_naming_the_goal():
+    # Eight overlapping 0.8 km discs on a 1.2 km circle round the goal: no path reaches
+    # it. The check printed RuntimeWarnings (inf - inf) and then "shorter than the inf s
+    # the planners need"; it now says what is wrong, in one line, with no warning.
+    import warnings
+
+    angles = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    threats = [{"position_km": [4.0 + 1.2 * np.cos(a), 1.2 * np.sin(a)], "keepout_km": 0.8}
+               for a in angles]
+    spec = {"name": "enc", "duration_s": 600.0, "dt_s": 10.0,
+            "target": {"motion": "static", "position_km": [10.0, 10.0]},
+            "observer": {"position_km": [-5.0, 0.0]}, "threats": threats,
+            "mission": {"goal_km": [4.0, 0.0], "arrive_by_s": 600.0}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(bo.ScenarioError, match=r"mission\.goal_km: the keep-out radii "
+                                                   r"enclose the goal"):
+            bo.parse_scenario(spec)

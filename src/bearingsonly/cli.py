@@ -193,7 +193,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if workers is not None and args.scheduler is not None:
             raise _UsageError("--workers: not used with --scheduler (the cluster's workers run)")
         strategies = _names("--strategies", args.strategies, STRATEGIES, "strategy")
-        filters = _names("--filters", args.filters or scenario.filter.name, FILTERS, "filter")
+        filters = _names("--filters",
+                         scenario.filter.name if args.filters is None else args.filters,
+                         FILTERS, "filter")
         cases = check_cases((s, f) for s in strategies for f in filters)
         out = Path(args.out) if args.out is not None else default_out_dir(scenario)
         check_out_dir(out, scenario, seed, cases, args.resume)

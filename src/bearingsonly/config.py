@@ -842,6 +842,11 @@ class Scenario(BaseModel):
                 f"{straight:.6g} s at observer.speed_km_s = {speed:g}",
             )
         need = _required_s(self)
+        if not np.isfinite(need):
+            raise _Problem(
+                "mission.goal_km",
+                "the keep-out radii enclose the goal: no path from the observer reaches it",
+            )
         if need > deadline:
             raise _Problem(
                 "mission.arrive_by_s",
@@ -1100,11 +1105,14 @@ def _required_s(scenario: Scenario) -> float:
 
     mission = scenario.planning_mission()
     assert mission is not None
-    return float(required_time_s(
-        mission, scenario.observer_position(), scenario.observer_course(),
-        scenario.observer.speed_km_s, scenario.dt_s, float(np.max(np.abs(scenario.actions_rad()))),
-        standoff_detour_km(mission.standoff_km),
-    ))
+    # A goal the discs cut off is inf (the caller says so in one line), not a warning.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return float(required_time_s(
+            mission, scenario.observer_position(), scenario.observer_course(),
+            scenario.observer.speed_km_s, scenario.dt_s,
+            float(np.max(np.abs(scenario.actions_rad()))),
+            standoff_detour_km(mission.standoff_km),
+        ))
 
 
 # --------------------------------------------------------------------------- loading
