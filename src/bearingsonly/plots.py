@@ -563,7 +563,7 @@ def plot_strategy_trajectories(
     -------
     matplotlib.figure.Figure
     """
-    cases = _cases_by(ds, "strategy", filter=filter)
+    cases = cases_by(ds, "strategy", filter=filter)
     sel = ds.isel(run=run)
     obs = np.asarray(sel["observer"].values)[cases]
     truth = _by_target(sel, "truth", 1)[cases[0], ..., :2]  # (T, K+1, 2)
@@ -594,29 +594,6 @@ def plot_strategy_trajectories(
     return fig
 
 
-def _cases_by(
-    ds: xr.Dataset, by: str, *, filter: str | None = None, strategy: str | None = None
-) -> list[int]:
-    """Cases varying ``by`` with the other name held (see :func:`cases_by`)."""
-    strategies, filters = _names(ds, "strategy"), _names(ds, "filter")
-    if by == "strategy":
-        key, given, names = "filter", filter, filters
-    elif by == "filter":
-        key, given, names = "strategy", strategy, strategies
-    else:
-        raise ValueError(f"by must be 'strategy' or 'filter' (got {by!r})")
-    if given is None:
-        # The name held by the most cases; on a tie, the main case's.
-        main = names[primary_case(ds)]
-        counts = {n: names.count(n) for n in dict.fromkeys([main, *names])}
-        given = max(counts, key=counts.__getitem__)
-    cases = [k for k, n in enumerate(names) if n == given]
-    if not cases:
-        raise ValueError(f"{key} {given!r}: no case of this campaign uses it "
-                         f"(its {key}s: {', '.join(dict.fromkeys(names))})")
-    return cases
-
-
 def cases_by(
     ds: xr.Dataset, by: Literal["strategy", "filter"], *, filter: str | None = None,
     strategy: str | None = None,
@@ -636,7 +613,23 @@ def cases_by(
     ValueError
         When no case uses the held name given.
     """
-    return _cases_by(ds, by, filter=filter, strategy=strategy)
+    strategies, filters = _names(ds, "strategy"), _names(ds, "filter")
+    if by == "strategy":
+        key, given, names = "filter", filter, filters
+    elif by == "filter":
+        key, given, names = "strategy", strategy, strategies
+    else:
+        raise ValueError(f"by must be 'strategy' or 'filter' (got {by!r})")
+    if given is None:
+        # The name held by the most cases; on a tie, the main case's.
+        main = names[primary_case(ds)]
+        counts = {n: names.count(n) for n in dict.fromkeys([main, *names])}
+        given = max(counts, key=counts.__getitem__)
+    cases = [k for k, n in enumerate(names) if n == given]
+    if not cases:
+        raise ValueError(f"{key} {given!r}: no case of this campaign uses it "
+                         f"(its {key}s: {', '.join(dict.fromkeys(names))})")
+    return cases
 
 
 def plot_rmse(
@@ -669,7 +662,7 @@ def plot_rmse(
     ValueError
         When no case uses the ``filter`` or ``strategy`` given.
     """
-    cases = _cases_by(ds, by, filter=filter, strategy=strategy)
+    cases = cases_by(ds, by, filter=filter, strategy=strategy)
     table = STRATEGY_COLOURS if by == "strategy" else FILTER_COLOURS
     names = _names(ds, by)
     t = _minutes(ds)
@@ -707,7 +700,7 @@ def plot_bound_ratio(ds: xr.Dataset, strategy: str | None = None) -> Figure:
         RMSE / PCRLB (1 = at the bound); the run count in the title (the ratio's
         sampling spread shrinks as one over its square root).
     """
-    cases = _cases_by(ds, "filter", strategy=strategy)
+    cases = cases_by(ds, "filter", strategy=strategy)
     filters = _names(ds, "filter")
     t = _minutes(ds)
     fig, ax = plt.subplots(figsize=_FIGSIZE_TIME, layout="constrained")
@@ -747,7 +740,7 @@ def plot_nees(ds: xr.Dataset, strategy: str | None = None, level: float = 0.95) 
         filter stays inside it at all ``K`` steps with probability ``level``; it
         leaves the pointwise one at about one step in twenty), the state size dotted.
     """
-    cases = _cases_by(ds, "filter", strategy=strategy)
+    cases = cases_by(ds, "filter", strategy=strategy)
     filters = _names(ds, "filter")
     motions = str(ds.attrs.get("target_motion", "")).split(",")
     n = 2 if all(m == "static" for m in motions) else 4

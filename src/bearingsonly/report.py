@@ -439,13 +439,13 @@ def _figure_plan(c: Campaign) -> list[tuple[str, str, str, Callable[[], Any]]]:
     runs = ds.sizes["run"]
     main = plots.primary_case(ds)
     label = plots.case_label(ds, main)
-    n_strategies, strategies, held_filter = _compared(ds, "strategy")
-    n_filters, filters, held_strategy = _compared(ds, "filter")
     traj_fig = TRAJECTORY_FIGURE.get(name)
     xy_fig = next((n for n, group in XY_ERROR_FIGURES.items() if name in group), None)
     names = plots.target_names(ds)
     if len(names) > 1:
         return _multi_target_plan(c, main, label)
+    n_strategies, strategies, held_filter = _compared(ds, "strategy")
+    n_filters, filters, held_strategy = _compared(ds, "filter")
     plan: list[tuple[str, str, str, Callable[[], Any]]] = [
         (
             "trajectories",

@@ -33,8 +33,9 @@ from bearingsonly.planning.strategies import (
     allowed_actions,
     escape_action,
     standoff_discs,
+    with_discs,
 )
-from bearingsonly.threats import ThreatField, leg_feasible
+from bearingsonly.threats import leg_feasible
 from bearingsonly.units import wrap_angle
 
 __all__ = ["SCRIPTED_ACTION", "ScriptedStrategy", "scripted_course"]
@@ -100,12 +101,7 @@ class ScriptedStrategy:
                 or bool(reachable(m, end, goal, (ctx.step + 1) * p.dt, p.speed, p.dt,
                                   p.max_turn, standoff_detour_km(radius)))
             )
-            keep = p.reward.threats
-            if discs:
-                keep = ThreatField(
-                    centres=np.vstack([keep.centres, *(c.reshape(1, 2) for c, _ in discs)]),
-                    d_lim=np.append(keep.d_lim, np.ones(len(discs))),
-                    keepout=np.append(keep.keepout, [r for _, r in discs]))
+            keep = with_discs(p.reward.threats, discs)
             if reach and bool(np.all(leg_feasible(ctx.observer_xy, end, keep))) and (
                 _viability(end, goal, p, SAFETY_LOOKAHEAD - 1, discs)[0].any()
             ):

@@ -108,7 +108,9 @@ __all__ = [
     "focus_target",
     "make_strategy",
     "position_uncertainty",
+    "standoff_discs",
     "viable_actions",
+    "with_discs",
     "with_targets",
 ]
 
@@ -275,13 +277,7 @@ def _viability(
     field = problem.reward.threats.nearby(
         observer_xy, (max(lookahead, turn_round) + 1) * problem.speed * problem.dt
     ).keepouts()
-    discs = [(np.asarray(c, dtype=float).reshape(1, 2), float(r)) for c, r in extra if r > 0]
-    if discs:
-        field = ThreatField(
-            centres=np.vstack([field.centres, *(c for c, _ in discs)]),
-            d_lim=np.append(field.d_lim, np.ones(len(discs))),
-            keepout=np.append(field.keepout, [r for _, r in discs]),
-        )
+    field = with_discs(field, extra)
     if field.n_threats == 0:
         return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
     viable = np.zeros(A, dtype=bool)
@@ -304,6 +300,21 @@ def _viability(
                          np.ascontiguousarray(field.centres, dtype=float),
                          np.asarray(field.keepout, dtype=float), turn_round, viable)
     return viable, leg_ok
+
+
+def with_discs(
+    field: ThreatField, discs: Sequence[tuple[NDArray[np.float64], float]]
+) -> ThreatField:
+    """``field`` with more discs ``(centre (2,), radius)`` to keep out of (the mission's
+    stand-off discs, :func:`standoff_discs`); discs of radius 0 are left out."""
+    keep = [(np.asarray(c, dtype=float).reshape(1, 2), float(r)) for c, r in discs if r > 0]
+    if not keep:
+        return field
+    return ThreatField(
+        centres=np.vstack([field.centres, *(c for c, _ in keep)]),
+        d_lim=np.append(field.d_lim, np.ones(len(keep))),
+        keepout=np.append(field.keepout, [r for _, r in keep]),
+    )
 
 
 @njit(cache=True, nogil=True)
