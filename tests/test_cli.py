@@ -89,6 +89,12 @@ def _bad_mission(tmp_path: Path, mission: str) -> Path:
         # 200 s at 0.1 km/s reach 20 km; the goal is 42.4 km away (radius one leg, 1 km).
         (lambda t, g: ["run", _bad_mission(t, "goal_km = [30.0, 30.0]")],
          "mission.toml: mission.arrive_by_s: 200 s is shorter than the straight-line time"),
+        # The target moves from (30, 30) to (28, 30) in 200 s; every point of the goal
+        # disc (radius 1 km round (29, 30)) stays within 2 km of it, inside the 5 km
+        # stand-off, so no step can arrive.
+        (lambda t, g: ["run", _bad_mission(t, "goal_km = [29.0, 30.0]\nstandoff_km = 5.0")],
+         "mission.toml: mission.goal_km: the goal radius lies within the stand-off of the "
+         "target at every step up to the deadline (farthest goal point 2 km <= 5 km)"),
         (lambda t, g: ["run", _bad_mission(t, "standoff_km = 50.0")],
          "mission.toml: mission.standoff_km: the observer starts within the stand-off"),
         (lambda t, g: ["run", _bad_scenario(t)],
@@ -295,7 +301,8 @@ def test_validate(capsys, tmp_path, toml):
     bad = _bad_scenario(tmp_path)
     with pytest.raises(ScenarioError) as err:
         load_scenario(bad)
-    assert _run(capsys, "validate", bad) == (2, "", f"{err.value}\n")
+    # The one-line form of every command (it lacked the prefix).
+    assert _run(capsys, "validate", bad) == (2, "", f"bearingsonly: error: {err.value}\n")
     code, _, stderr = _run(capsys, "validate", tmp_path / "none.toml")
     assert code == 2 and "file not found" in stderr
     # A goal inside a keep-out radius: the threat of SHORT at (10, 8), given 2 km.

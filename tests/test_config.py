@@ -318,12 +318,12 @@ BAD_INPUTS = [
     ("duration<=0", _set("duration_s", -5.0), "duration_s", "> 0"),
     ("speed<=0", _set("observer.speed_km_s", -1.0), "observer.speed_km_s",
      "must be > 0 (got -1.0)"),
-    ("sigma<=0", _set("sensor.sigma_deg", 0.0), "sensor.sigma_deg", "> 0"),
+    ("sigma<=0", _set("sensor.sigma_deg", 0.0), "sensor.sigma_deg", ">= 0.001"),
     ("turn<=0", _set("observer.max_turn_deg", 0.0), "observer.max_turn_deg", "> 0"),
     ("turn>180", _set("observer.max_turn_deg", 181.0), "observer.max_turn_deg", "<= 180"),
     ("actions<1", _set("observer.actions", 0), "observer.actions", ">= 1"),
-    ("std<=0", _set("filter.position_std_km", 0.0), "filter.position_std_km", "> 0"),
-    ("vstd<=0", _set("filter.velocity_std_km_s", -0.1), "filter.velocity_std_km_s", "> 0"),
+    ("std<=0", _set("filter.position_std_km", 0.0), "filter.position_std_km", ">= 0.001"),
+    ("vstd<=0", _set("filter.velocity_std_km_s", -0.1), "filter.velocity_std_km_s", ">= 1e-06"),
     ("epsilon<0", _set("reward.epsilon", -1e-3), "reward.epsilon", ">= 0"),
     ("d_lim<=0", _set("reward.d_lim_km", 0.0), "reward.d_lim_km", "> 0"),
     ("threat-d_lim<=0", _set("threats[1].d_lim_km", -1.0), "threats[1].d_lim_km", "> 0"),
@@ -411,6 +411,19 @@ BAD_INPUTS = [
     ("preset-table", _set("planner.preset", {"a": 1}), "planner.preset", "one of"),
     ("duration-overflow", lambda d: d.update(duration_s=1e308, dt_s=0.5), "duration_s",
      "finite number of steps"),
+    # Numerical ranges: each of these validated and then failed the run with exit 1
+    # (1e-9°: 'Singular matrix' in the planning limit; 1e300 km: OverflowError).
+    ("sigma-tiny", _set("sensor.sigma_deg", 1e-9), "sensor.sigma_deg",
+     "must be >= 0.001 (got 1e-09)"),
+    ("sigma>90", _set("sensor.sigma_deg", 91.0), "sensor.sigma_deg", "must be <= 90"),
+    ("pos-std-tiny", _set("filter.position_std_km", 1e-300), "filter.position_std_km",
+     "must be >= 0.001"),
+    ("pos-std-huge", _set("filter.position_std_km", 1e300), "filter.position_std_km",
+     "must be <= 10000"),
+    ("vel-std-tiny", _set("filter.velocity_std_km_s", 1e-300), "filter.velocity_std_km_s",
+     "must be >= 1e-06"),
+    ("vel-std-huge", _set("filter.velocity_std_km_s", 1e300), "filter.velocity_std_km_s",
+     "must be <= 10"),
 ]
 
 

@@ -271,11 +271,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         scenario = resolve_scenario(args.file)
         check_run_fits(scenario)
     except ScenarioError as exc:
-        print(str(exc), file=sys.stderr)
-        return 2
+        return _fail(str(exc))
     except CampaignError as exc:  # valid values, but one run would not fit in memory
-        print(f"{args.file}: {exc.key}: {exc.reason}", file=sys.stderr)
-        return 2
+        return _fail(f"{args.file}: {exc.key}: {exc.reason}")
     print(f"{args.file}: ok")
     return 0
 

@@ -42,12 +42,12 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
                                       # not limited by max_turn_deg
 
     [sensor]
-    sigma_deg = 0.5                   # > 0: bearing noise std (2)
+    sigma_deg = 0.5                   # 0.001 <= . <= 90: bearing noise std (2)
 
     [filter]
     name = "ckf"                      # the default filter: ckf, ukf, ekf, gsckf, pf
-    position_std_km = 10.0            # > 0: P0 position std, x̂0 ~ N(x0, P0)
-    velocity_std_km_s = 0.01          # > 0, moving targets only
+    position_std_km = 10.0            # 0.001 <= . <= 1e4: P0 position std, x̂0 ~ N(x0, P0)
+    velocity_std_km_s = 0.01          # 1e-6 <= . <= 10, moving targets only
     q_km2_s3 = <target.q_km2_s3>      # >= 0, moving targets only: filter's own q
     init = "gaussian"                 # or "bearing_range": along the first bearing, range prior
     range_min_km = 0.0                # >= 0: with "bearing_range", ranges <= this are redrawn
@@ -99,12 +99,13 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
     d_lim_km = <reward.d_lim_km>      # > 0: this threat's d_lim
 
     [mission]                         # optional; either part alone
-    goal_km = [60.0, 115.0]           # final waypoint, outside every keep-out radius
+    goal_km = [78.0, 103.0]           # final waypoint, outside every keep-out radius
     arrive_by_s = <duration_s>        # deadline: whole steps, <= duration_s, reachable
                                       #   around the keep-out radii at the observer's speed
     goal_radius_km = <v dt_s>         # >= v dt_s / 2: a step within it has arrived
     standoff_km = 0.0                 # >= 0: minimum range to the target (0 = none);
-                                      #   the observer must start outside it
+                                      #   the observer must start outside it, and the
+                                      #   goal radius may not lie inside it throughout
 
 Decisions (not fixed by the paper)
 ----------------------------------
@@ -259,6 +260,21 @@ _Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0)]
 _NonNegative = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0)]
 _Count = Annotated[int, Field(strict=True, ge=1)]
 
+#: Numerical range of the bearing noise σ (degrees): below 0.001° the information
+#: 1/σ² of one bearing swamps a 10 km prior by 10¹⁴ and the bound's matrices turn
+#: singular (1e-9° failed the planning limit); above 90° a bearing carries next to no
+#: direction. Both ends were run with every strategy and filter.
+SIGMA_DEG_RANGE = (1e-3, 90.0)
+#: Numerical range of the prior's standard deviations: position (km) and velocity
+#: (km/s). At 1e-300 the prior covariance is singular; at 1e300 its square overflows.
+POSITION_STD_KM_RANGE = (1e-3, 1e4)
+VELOCITY_STD_KM_S_RANGE = (1e-6, 10.0)
+
+
+def _within(lo: float, hi: float) -> Any:
+    return Annotated[float, Field(strict=True, allow_inf_nan=False, ge=lo, le=hi)]
+
+
 #: Largest ``[observer] actions``: one turn per degree of ±180°.
 MAX_ACTIONS = 361
 _Vec2 = Annotated[tuple[_Finite, _Finite], BeforeValidator(_as_pair)]
@@ -349,8 +365,9 @@ class SensorConfig(BaseModel):
 
     model_config = _MODEL_CONFIG
 
-    sigma_deg: _Positive = 0.5
-    """Bearing noise standard deviation σ of (2)."""
+    sigma_deg: _within(*SIGMA_DEG_RANGE) = 0.5
+    """Bearing noise standard deviation σ of (2); between 0.001° and 90° (a numerical
+    range: outside it the bound's matrices are singular or the bearing is noise)."""
 
     def __call__(self) -> BearingSensor:
         """``BearingSensor(sigma)`` with σ in radians (2).
@@ -384,12 +401,14 @@ class FilterConfig(BaseModel):
 
     name: Annotated[str, Field(strict=True)] = "ckf"
     """The filter a run uses when none is named: a key of ``bearingsonly.filters.FILTERS``."""
-    position_std_km: _Positive = 10.0
+    position_std_km: _within(*POSITION_STD_KM_RANGE) = 10.0
     """Prior position standard deviation of P0; with ``init = "bearing_range"``, the range
-    prior σ_r.
+    prior σ_r. Between 0.001 and 10⁴ km (a numerical range: at the extremes of double
+    precision P0 is singular or overflows).
     """
-    velocity_std_km_s: _Positive = 0.01
-    """Prior velocity standard deviation of P0; moving targets only."""
+    velocity_std_km_s: _within(*VELOCITY_STD_KM_S_RANGE) = 0.01
+    """Prior velocity standard deviation of P0; moving targets only. Between 10⁻⁶ and
+    10 km/s (a numerical range, as ``position_std_km``)."""
     q_km2_s3: _NonNegative | None = None
     """The filter's own q (a mismatch study); default: ``target.q_km2_s3``. Moving targets only."""
     init: Literal["gaussian", "bearing_range"] = "gaussian"
@@ -618,7 +637,9 @@ class MissionConfig(BaseModel):
     model_config = _MODEL_CONFIG
 
     goal_km: _Vec2 | None = None
-    """Final waypoint ``[x, y]`` (km); outside every keep-out radius. Default: none."""
+    """Final waypoint ``[x, y]`` (km); outside every keep-out radius, and not with the whole
+    goal radius inside a target's stand-off at every step up to the deadline (on the
+    target's nominal path). Default: none."""
     arrive_by_s: _Positive | None = None
     """Deadline (s from the start) to be inside the goal radius: <= ``duration_s``, a whole
     number of steps, and long enough to fly there around the keep-out radii at the
@@ -819,6 +840,23 @@ class Scenario(BaseModel):
                 )
         leg = self.observer.speed_km_s * self.dt_s
         radius = self.goal_radius_km()
+        if m.standoff_km > 0:
+            # The goal disc inside a target's stand-off at every step up to the deadline
+            # (on the target's nominal path): no step can arrive without violating it.
+            steps = np.arange(round(self.arrive_by_s() / self.dt_s) + 1) * self.dt_s
+            for i, t in enumerate(self.target_list):
+                v = (np.zeros(2) if t.motion == "static"
+                     else np.asarray(t.velocity_km_s, dtype=float))
+                path = np.asarray(t.position_km, dtype=float) + steps[:, None] * v
+                far = float(np.max(np.hypot(*(path - goal).T))) + radius
+                if far <= m.standoff_km:
+                    which = "the target" if self.target is not None else f"targets[{i}]"
+                    raise _Problem(
+                        "mission.goal_km",
+                        f"the goal radius lies within the stand-off of {which} at every "
+                        f"step up to the deadline (farthest goal point {far:.6g} km <= "
+                        f"{m.standoff_km:g} km)",
+                    )
         if radius < 0.5 * leg * (1 - _STEP_RTOL):
             raise _Problem(
                 "mission.goal_radius_km",
