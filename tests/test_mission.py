@@ -28,10 +28,12 @@ from bearingsonly.planning.mission import (
     reachable,
     required_time_s,
     segment_clear_of_disc,
+    standoff_disc_radius,
     standoff_radius,
+    state_velocity,
     turn_margin_km,
 )
-from bearingsonly.planning.strategies import DecisionContext, allowed_actions
+from bearingsonly.planning.strategies import DecisionContext, allowed_actions, standoff_discs
 from bearingsonly.threats import ThreatField, segment_clearance
 
 SIXTY = math.radians(60.0)
@@ -182,6 +184,31 @@ def test_mdp_tree_prunes_the_legs_that_lose_the_goal():
     # Reached already: nothing pruned.
     same = mission_prune(levels, np.zeros((3, 2)), p, start_s=0.0, goal_reached=True)
     assert all((a.children == b.children).all() for a, b in zip(same, levels, strict=True))
+
+
+def test_mdp_tree_keeps_the_masks_standoff_disc_along_the_whole_leg():
+    # A 0.5 km disc round (0.5, 0.3): the straight leg (0, 0) -> (1, 0) passes 0.3 km
+    # from its centre though both its ends lie 0.583 km away (the tree's end-point
+    # test kept it). Each leg is kept exactly when 2,001 points along it clear the disc.
+    p = _problem(standoff_km=0.5)
+    levels = build_tree(np.zeros(2), 0.0, p.actions, SPEED, DT, 1, p.reward.threats)
+    centre = np.array([0.5, 0.3])
+    pruned = mission_prune(levels, np.array([centre, centre]), p, start_s=0.0,
+                           goal_reached=True, standoff_km=0.5)
+    kept = pruned[0].children[0] >= 0
+    ends = levels[1].position[levels[0].children[0]]
+    f = np.linspace(0.0, 1.0, 2001)[:, None]
+    gaps = [float(np.hypot(*(f * e - centre).T).min()) for e in ends]
+    assert kept.tolist() == [g >= 0.5 for g in gaps]
+    assert not kept[3] and float(np.hypot(*(ends[3] - centre))) == pytest.approx(0.583, 1e-3)
+    # The disc is the mask's: the stand-off radius (1.05 + 2 σ + |v̂| Δt, σ = 0.01 km,
+    # |v̂| = 0.01 km/s) widened by the target's motion over SAFETY_LOOKAHEAD = 3 legs.
+    p = _problem(standoff_km=1.05)
+    mean, cov = np.array([2.0, 0.0, -0.01, 0.0]), np.eye(4) * 1e-4
+    r = standoff_disc_radius(p.mission, cov, state_velocity(mean), DT)
+    assert r == pytest.approx(1.05 + 0.02 + 0.1 + 0.3)
+    ctx = DecisionContext(0, np.zeros(2), 0.0, mean, cov, 10, True)
+    assert standoff_discs(ctx, p)[0][0][1] == r
 
 
 def test_mdp_keeps_the_goal_at_the_root_not_in_the_tree():

@@ -53,7 +53,9 @@ from bearingsonly.planning.lattice import Level, build_tree
 from bearingsonly.planning.mission import (
     Mission,
     reachable,
+    segment_clear_of_disc,
     standoff_detour_km,
+    standoff_disc_radius,
     standoff_radius,
     state_velocity,
 )
@@ -184,13 +186,23 @@ def mission_prune(
     start_s: float,
     goal_reached: bool = False,
     standoff_km: float = 0.0,
+    disc_km: float | None = None,
 ) -> list[Level]:
     """Mark infeasible the legs that lose the goal or break the stand-off.
 
-    A leg is pruned when its end comes within ``standoff_km`` of the predicted
-    estimate ``mean_path[t + 1]`` or, unless ``goal_reached``, when the goal is no
-    longer reachable from its end (:func:`.mission.reachable`). Nodes whose every leg
-    is pruned take the dead-end value, so the tree steers away from them.
+    A leg is pruned when it comes within ``disc_km`` of the predicted estimate
+    ``mean_path[t + 1]`` anywhere along it or, unless ``goal_reached``, when the goal
+    is no longer reachable from its end (:func:`.mission.reachable`). Nodes whose
+    every leg is pruned take the dead-end value, so the tree steers away from them.
+
+    Decision: the tree keeps the disc the strategies' mask keeps at every decision
+    (:func:`.mission.standoff_disc_radius`, the whole leg), so that it plans only
+    what the mask will let it fly. With a smaller disc (the stand-off radius alone,
+    tested at the leg's end) the tree planned orbits inside the mask's disc; the
+    mask then found no clear leg and sent the observer away from the target (100
+    paired runs of ``scenario4_goal`` with its goal 5 km from the target's end:
+    objective median 1888 against greedy's 2038; with the mask's disc 2049 against
+    2038, and 2065 against 2036 on the next 100 seeds).
 
     Decision (docs/design.rst, "Final waypoint"): :func:`plan` asks only for the
     stand-off by default and leaves the goal to the root's mask
@@ -213,7 +225,11 @@ def mission_prune(
         The goal was reached already (or is not to be tested): only the stand-off
         prunes.
     standoff_km : float
-        The planners' stand-off from the estimate (:func:`.mission.standoff_radius`).
+        The planners' stand-off from the estimate (:func:`.mission.standoff_radius`):
+        the goal test's detour allowance.
+    disc_km : float, optional
+        Radius of the stand-off disc the legs keep out of (km); default
+        ``standoff_km``.
 
     Returns
     -------
@@ -223,7 +239,8 @@ def mission_prune(
     if m is None:
         return levels
     test_goal = m.has_goal and not goal_reached
-    if not test_goal and standoff_km <= 0:
+    disc = standoff_km if disc_km is None else disc_km
+    if not test_goal and disc <= 0:
         return levels
     out = []
     for t, level in enumerate(levels[:-1]):
@@ -238,13 +255,15 @@ def mission_prune(
             ok &= reachable(m, nxt.position, nxt.course, start_s + (t + 1) * problem.dt,
                             problem.speed, problem.dt, problem.max_turn,
                             standoff_detour_km(standoff_km))
-        if standoff_km > 0:
-            rel = nxt.position - mean_path[t + 1]
-            ok &= np.hypot(rel[:, 0], rel[:, 1]) >= standoff_km
-        if ok.all():
+        child = np.maximum(children, 0)
+        edge_ok = ok[child]  # (P, A)
+        if disc > 0:
+            edge_ok &= segment_clear_of_disc(level.position[:, None, :], nxt.position[child],
+                                             mean_path[t + 1], disc)
+        if edge_ok[valid].all():
             out.append(level)
             continue
-        pruned = np.where(valid & ~ok[np.maximum(children, 0)], -1, children)
+        pruned = np.where(valid & ~edge_ok, -1, children)
         out.append(Level(level.position, level.course, pruned))
     out.append(levels[-1])
     return out
@@ -734,10 +753,10 @@ def plan(
     """
     H = problem.horizon if horizon is None else horizon
     mission = problem.mission
-    standoff = (
-        standoff_radius(mission, cov, state_velocity(mean), problem.dt)
-        if mission is not None else 0.0
-    )
+    standoff = disc = 0.0
+    if mission is not None:
+        standoff = standoff_radius(mission, cov, state_velocity(mean), problem.dt)
+        disc = standoff_disc_radius(mission, cov, state_velocity(mean), problem.dt)
     problem = belief_problem(problem, cov)
     detour = (
         detour_map(mean[:2], problem.reward.threats) if problem.terminal == "closing" else None
@@ -765,7 +784,7 @@ def plan(
     # (docs/design.rst, "Final waypoint").
     levels = mission_prune(levels, mean_path, problem, start_s=start_s,
                            goal_reached=goal_reached or not problem.goal_in_tree,
-                           standoff_km=standoff)
+                           standoff_km=standoff, disc_km=disc)
     t2 = time.perf_counter()
     term = terminal_values(levels[-1], quant.grids[-1], problem, remaining_s, detour)
     values, spent = solve(levels, quant.grids, quant.transitions, term, problem)
@@ -916,11 +935,12 @@ def plan_targets(
         # As plan(): the stand-off in the tree, now from every target; the goal
         # (tested once) only with goal_in_tree.
         for o, (m_o, c_o) in enumerate(targets):
-            standoff = standoff_radius(problem.mission, c_o, state_velocity(m_o), problem.dt)
+            v_o = state_velocity(m_o)
             levels = mission_prune(
                 levels, paths[o], prob, start_s=start_s,
                 goal_reached=goal_reached or not problem.goal_in_tree or o > 0,
-                standoff_km=standoff)
+                standoff_km=standoff_radius(problem.mission, c_o, v_o, problem.dt),
+                disc_km=standoff_disc_radius(problem.mission, c_o, v_o, problem.dt))
     t2 = time.perf_counter()
     extra = [np.zeros((level.size, prob.actions.shape[0])) for level in levels[:-1]]
     if threat_scale != 1.0:

@@ -62,6 +62,7 @@ from bearingsonly.threats import ThreatField
 
 __all__ = [
     "DETOUR_MARGIN_KM",
+    "SAFETY_LOOKAHEAD",
     "SLACK_LEGS",
     "STANDOFF_SIGMAS",
     "Mission",
@@ -71,6 +72,7 @@ __all__ = [
     "required_time_s",
     "segment_clear_of_disc",
     "standoff_detour_km",
+    "standoff_disc_radius",
     "standoff_radius",
     "state_velocity",
     "turn_margin_km",
@@ -84,6 +86,10 @@ DETOUR_MARGIN_KM = 0.25
 
 #: Belief standard deviations added to the stand-off by the planners (module notes).
 STANDOFF_SIGMAS = 2.0
+
+#: Steps of clear continuation the strategies' masks ask of an action, past keep-out
+#: radii and stand-off discs alike (``strategies.SAFETY_LOOKAHEAD``).
+SAFETY_LOOKAHEAD = 3
 
 # Finite-difference step (km) of the geodesic's gradient.
 _EPS_KM = 1e-3
@@ -346,6 +352,38 @@ def standoff_radius(mission: Mission, cov: NDArray[np.float64], velocity: ArrayL
     sigma = float(np.sqrt(max(np.linalg.eigvalsh(np.asarray(cov)[:2, :2])[-1], 0.0)))
     return mission.standoff_km + mission.standoff_sigmas * sigma + float(
         np.hypot(*np.asarray(velocity, dtype=float)[:2])) * dt
+
+
+def standoff_disc_radius(mission: Mission, cov: NDArray[np.float64], velocity: ArrayLike,
+                         dt: float, lookahead: int = SAFETY_LOOKAHEAD) -> float:
+    """Radius (km) of the stand-off disc the strategies keep out of, as a keep-out radius.
+
+    :func:`standoff_radius` widened by the target's motion over ``lookahead`` legs,
+    ``|v̂| lookahead Δt``: the strategies test an action's continuation against the
+    disc of the decision, and the target moves meanwhile. The MDP's tree prunes its
+    legs with the same radius (:func:`bearingsonly.planning.mdp.mission_prune`).
+
+    Parameters
+    ----------
+    mission : Mission
+    cov : ndarray, shape (n, n)
+        Belief covariance (position first, km²).
+    velocity : array_like, shape (2,)
+        Estimated target velocity (km/s).
+    dt : float
+        Step (s).
+    lookahead : int
+        Legs of continuation.
+
+    Returns
+    -------
+    float
+        0 when the mission has no stand-off.
+    """
+    r = standoff_radius(mission, cov, velocity, dt)
+    if r <= 0:
+        return 0.0
+    return r + float(np.hypot(*np.asarray(velocity, dtype=float)[:2])) * lookahead * dt
 
 
 def segment_clear_of_disc(

@@ -78,9 +78,11 @@ from bearingsonly.planning.mdp import (
     terminal_values,
 )
 from bearingsonly.planning.mission import (
+    SAFETY_LOOKAHEAD,
     reachable,
     required_time_s,
     standoff_detour_km,
+    standoff_disc_radius,
     standoff_radius,
     state_velocity,
 )
@@ -213,9 +215,6 @@ class Strategy(Protocol):
 
     def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision: ...
 
-
-#: Steps of clear continuation an action must leave open (see :func:`feasible_actions`).
-SAFETY_LOOKAHEAD = 3
 
 
 def feasible_actions(
@@ -505,8 +504,7 @@ def standoff_discs(
         # a disc that then moved onto it (7 run-steps inside the true stand-off in 50
         # runs of scenario4_goal).
         centres.append(mean[:2] + velocity * p.dt)
-        drift = float(np.hypot(*velocity)) * SAFETY_LOOKAHEAD * p.dt
-        discs.append((centres[-1], r + drift))
+        discs.append((centres[-1], standoff_disc_radius(m, cov, velocity, p.dt)))
         radius = max(radius, r)
     return discs, np.array(centres), radius
 
