@@ -41,8 +41,11 @@ SCENARIO = "scenario4_goal"
 SEED = 0
 RMSE_FACTOR = 2.0
 
-#: Goals (km) between the built-in's (60, 115) and the target's end (about (82, 100)).
-GOAL_SWEEP: tuple[tuple[float, float], ...] = ((70.0, 112.0), (75.0, 105.0), (80.0, 102.0))
+#: Goals (km) on a line north-west of the target's end (about (82, 100)), from the
+#: built-in's first placement (60, 115), 27 km away, to 2.8 km; the built-in's goal,
+#: (78, 103), is 5 km away.
+GOAL_SWEEP: tuple[tuple[float, float], ...] = (
+    (60.0, 115.0), (70.0, 112.0), (75.0, 105.0), (80.0, 102.0))
 
 _NO_GOAL = {"mission.goal_km": None, "mission.arrive_by_s": None,
             "mission.goal_radius_km": None}
@@ -166,7 +169,9 @@ def _main(runs: int, sweep_runs: int, out: Path) -> str:
         b_lim = _rms_final_bound(out / "no_goal", 1, n)
         end = scenario.initial_target_state()[:2] + scenario.initial_target_state()[2:] * (
             scenario.duration_s)
-        for g in ((float(goal[0]), float(goal[1])), *GOAL_SWEEP):
+        goals = sorted({(float(goal[0]), float(goal[1])), *GOAL_SWEEP},
+                       key=lambda g: -float(np.hypot(*(np.array(g) - end))))
+        for g in goals:
             if g == (float(goal[0]), float(goal[1])):
                 errs = with_goal[names.index("mdp"), :n]
                 a_lim = _rms_final_bound(out / "goal", names.index("oracle"), n)
