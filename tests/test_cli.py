@@ -82,6 +82,16 @@ def _bad_mission(tmp_path: Path, mission: str) -> Path:
     return path
 
 
+def _goal_in_standoff(tmp_path: Path) -> Path:
+    path = tmp_path / "goal.toml"
+    path.write_text(
+        'name = "goal"\nduration_s = 400.0\ndt_s = 10.0\n'
+        '[target]\nmotion = "static"\nposition_km = [10.0, 0.0]\n'
+        "[observer]\nposition_km = [0.0, 0.0]\n"
+        "[mission]\ngoal_km = [10.5, 0.0]\ngoal_radius_km = 1.0\nstandoff_km = 2.0\n")
+    return path
+
+
 @pytest.mark.parametrize(
     ("make_args", "message"),
     [
@@ -89,12 +99,13 @@ def _bad_mission(tmp_path: Path, mission: str) -> Path:
         # 200 s at 0.1 km/s reach 20 km; the goal is 42.4 km away (radius one leg, 1 km).
         (lambda t, g: ["run", _bad_mission(t, "goal_km = [30.0, 30.0]")],
          "mission.toml: mission.arrive_by_s: 200 s is shorter than the straight-line time"),
-        # The target moves from (30, 30) to (28, 30) in 200 s; every point of the goal
-        # disc (radius 1 km round (29, 30)) stays within 2 km of it, inside the 5 km
-        # stand-off, so no step can arrive.
-        (lambda t, g: ["run", _bad_mission(t, "goal_km = [29.0, 30.0]\nstandoff_km = 5.0")],
-         "mission.toml: mission.goal_km: the goal radius lies within the stand-off of the "
-         "target at every step up to the deadline (farthest goal point 2 km <= 5 km)"),
+        # A static target at (10, 0); every point of the goal disc (radius 1 km round
+        # (10.5, 0)) lies within 1.5 km of it, inside the 2 km stand-off, though the goal
+        # is reachable in time: no step can arrive.
+        (lambda t, g: ["run", _goal_in_standoff(t)],
+         "goal.toml: mission.goal_km: the goal radius lies within the stand-off of the "
+         "target at every step the observer could arrive by the deadline (farthest goal "
+         "point 1.5 km < 2 km)"),
         (lambda t, g: ["run", _bad_mission(t, "standoff_km = 50.0")],
          "mission.toml: mission.standoff_km: the observer starts within the stand-off"),
         (lambda t, g: ["run", _bad_scenario(t)],

@@ -419,11 +419,16 @@ BAD_INPUTS = [
     ("pos-std-tiny", _set("filter.position_std_km", 1e-300), "filter.position_std_km",
      "must be >= 0.001"),
     ("pos-std-huge", _set("filter.position_std_km", 1e300), "filter.position_std_km",
-     "must be <= 10000"),
+     "must be <= 100"),
     ("vel-std-tiny", _set("filter.velocity_std_km_s", 1e-300), "filter.velocity_std_km_s",
      "must be >= 1e-06"),
     ("vel-std-huge", _set("filter.velocity_std_km_s", 1e300), "filter.velocity_std_km_s",
-     "must be <= 10"),
+     "must be <= 1 "),
+    # Found by a review: the stand-off check ran before arrive_by_s was checked and
+    # built one array element per step (OverflowError, MemoryError tracebacks).
+    ("deadline-huge-standoff",
+     _set("mission", {"goal_km": [100.0, -2.0], "arrive_by_s": 1e12, "standoff_km": 1.0}),
+     "mission.arrive_by_s", "must be <= duration_s = 1800"),
 ]
 
 

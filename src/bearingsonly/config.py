@@ -46,8 +46,8 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
 
     [filter]
     name = "ckf"                      # the default filter: ckf, ukf, ekf, gsckf, pf
-    position_std_km = 10.0            # 0.001 <= . <= 1e4: P0 position std, x̂0 ~ N(x0, P0)
-    velocity_std_km_s = 0.01          # 1e-6 <= . <= 10, moving targets only
+    position_std_km = 10.0            # 0.001 <= . <= 100: P0 position std, x̂0 ~ N(x0, P0)
+    velocity_std_km_s = 0.01          # 1e-6 <= . <= 1, moving targets only
     q_km2_s3 = <target.q_km2_s3>      # >= 0, moving targets only: filter's own q
     init = "gaussian"                 # or "bearing_range": along the first bearing, range prior
     range_min_km = 0.0                # >= 0: with "bearing_range", ranges <= this are redrawn
@@ -266,9 +266,12 @@ _Count = Annotated[int, Field(strict=True, ge=1)]
 #: direction. Both ends were run with every strategy and filter.
 SIGMA_DEG_RANGE = (1e-3, 90.0)
 #: Numerical range of the prior's standard deviations: position (km) and velocity
-#: (km/s). At 1e-300 the prior covariance is singular; at 1e300 its square overflows.
-POSITION_STD_KM_RANGE = (1e-3, 1e4)
-VELOCITY_STD_KM_S_RANGE = (1e-6, 10.0)
+#: (km/s). At 1e-300 the prior covariance is singular, at 1e300 its square overflows;
+#: with 1000 km and 1 km/s the bound's covariance recursion loses its positive
+#: definiteness (NaN PCRLB on scenario 4). Every corner of these ranges with σ at both
+#: of its ends gave a finite bound over 30 min of scenario 4, 4 seeds.
+POSITION_STD_KM_RANGE = (1e-3, 1e2)
+VELOCITY_STD_KM_S_RANGE = (1e-6, 1.0)
 
 
 def _within(lo: float, hi: float) -> Any:
@@ -403,12 +406,12 @@ class FilterConfig(BaseModel):
     """The filter a run uses when none is named: a key of ``bearingsonly.filters.FILTERS``."""
     position_std_km: _within(*POSITION_STD_KM_RANGE) = 10.0
     """Prior position standard deviation of P0; with ``init = "bearing_range"``, the range
-    prior σ_r. Between 0.001 and 10⁴ km (a numerical range: at the extremes of double
-    precision P0 is singular or overflows).
+    prior σ_r. Between 0.001 and 100 km (a numerical range: beyond it P0 is singular, or
+    the bound's recursion loses precision).
     """
     velocity_std_km_s: _within(*VELOCITY_STD_KM_S_RANGE) = 0.01
     """Prior velocity standard deviation of P0; moving targets only. Between 10⁻⁶ and
-    10 km/s (a numerical range, as ``position_std_km``)."""
+    1 km/s (a numerical range, as ``position_std_km``)."""
     q_km2_s3: _NonNegative | None = None
     """The filter's own q (a mismatch study); default: ``target.q_km2_s3``. Moving targets only."""
     init: Literal["gaussian", "bearing_range"] = "gaussian"
@@ -638,8 +641,8 @@ class MissionConfig(BaseModel):
 
     goal_km: _Vec2 | None = None
     """Final waypoint ``[x, y]`` (km); outside every keep-out radius, and not with the whole
-    goal radius inside a target's stand-off at every step up to the deadline (on the
-    target's nominal path). Default: none."""
+    goal radius inside a target's stand-off at every step the observer could arrive by the
+    deadline (on the target's nominal path). Default: none."""
     arrive_by_s: _Positive | None = None
     """Deadline (s from the start) to be inside the goal radius: <= ``duration_s``, a whole
     number of steps, and long enough to fly there around the keep-out radii at the
@@ -840,23 +843,6 @@ class Scenario(BaseModel):
                 )
         leg = self.observer.speed_km_s * self.dt_s
         radius = self.goal_radius_km()
-        if m.standoff_km > 0:
-            # The goal disc inside a target's stand-off at every step up to the deadline
-            # (on the target's nominal path): no step can arrive without violating it.
-            steps = np.arange(round(self.arrive_by_s() / self.dt_s) + 1) * self.dt_s
-            for i, t in enumerate(self.target_list):
-                v = (np.zeros(2) if t.motion == "static"
-                     else np.asarray(t.velocity_km_s, dtype=float))
-                path = np.asarray(t.position_km, dtype=float) + steps[:, None] * v
-                far = float(np.max(np.hypot(*(path - goal).T))) + radius
-                if far <= m.standoff_km:
-                    which = "the target" if self.target is not None else f"targets[{i}]"
-                    raise _Problem(
-                        "mission.goal_km",
-                        f"the goal radius lies within the stand-off of {which} at every "
-                        f"step up to the deadline (farthest goal point {far:.6g} km <= "
-                        f"{m.standoff_km:g} km)",
-                    )
         if radius < 0.5 * leg * (1 - _STEP_RTOL):
             raise _Problem(
                 "mission.goal_radius_km",
@@ -891,6 +877,36 @@ class Scenario(BaseModel):
                 f"{deadline:g} s is shorter than the {need:.6g} s the planners need to reach "
                 f"the goal around the keep-out radii (with the turn and landing margins)",
             )
+        if m.standoff_km > 0:
+            self._check_goal_outside_standoff(goal, radius, straight, deadline)
+
+    def _check_goal_outside_standoff(self, goal: NDArray[np.float64], radius: float,
+                                     earliest_s: float, deadline: float) -> None:
+        """Refuse a goal whose whole radius stays inside one target's stand-off from the
+        first step the observer could arrive to the deadline (the target's nominal path).
+
+        The distance from a point moving on a straight line is convex in time, so the
+        farthest goal point over those steps is at one of the two end steps. (A goal
+        covered only by the union of several targets' discs is not detected.)
+        """
+        m = self.mission
+        assert m is not None
+        first = math.ceil(earliest_s / self.dt_s * (1 - _STEP_RTOL)) * self.dt_s
+        last = round(deadline / self.dt_s) * self.dt_s
+        for i, t in enumerate(self.target_list):
+            v = (np.zeros(2) if t.motion == "static"
+                 else np.asarray(t.velocity_km_s, dtype=float))
+            p0 = np.asarray(t.position_km, dtype=float)
+            far = max(float(np.hypot(*(p0 + first * v - goal))),
+                      float(np.hypot(*(p0 + last * v - goal)))) + radius
+            if far < m.standoff_km:
+                which = "the target" if self.target is not None else f"targets[{i}]"
+                raise _Problem(
+                    "mission.goal_km",
+                    f"the goal radius lies within the stand-off of {which} at every "
+                    f"step the observer could arrive by the deadline (farthest goal point "
+                    f"{far:.6g} km < {m.standoff_km:g} km)",
+                )
 
     # ---- mission
 
