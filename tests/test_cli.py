@@ -142,6 +142,21 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     assert not out.exists()
 
 
+def test_malformed_scheduler_address_is_one_line_in_a_fresh_process(tmp_path, toml):
+    # In its own interpreter, so that what prints at exit is seen: a Dask client built
+    # on "garbage" (no port) failed in its destructor, a traceback after the error line.
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bearingsonly", "run", str(toml), "--scheduler", "garbage",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr == ("bearingsonly: error: --scheduler: malformed address 'garbage': "
+                           "missing port number in address 'garbage'\n")
+    assert not out.exists()
+
+
 def test_existing_campaign_needs_resume(capsys, tmp_path, toml):
     out = tmp_path / "c"
     base = ["run", toml, "--runs", "2", "--strategies", "fixed", "--workers", "1",

@@ -138,12 +138,24 @@ def pool(
 
 
 def connect(address: str) -> Any:
+    """A Dask client of the scheduler at ``address`` (``tcp://host:port`` or ``host:port``).
+
+    A malformed address is refused before a ``Client`` exists: a client built on one
+    fails in its destructor, which prints a traceback after the error and holds the
+    process 20 s.
+    """
     try:
         from distributed import Client
+        from distributed.comm.addressing import get_address_host_port, parse_address
     except ImportError:
         raise CampaignError(
             "scheduler", "needs the dask extra: pip install 'bearingsonly[dask]'"
         ) from None
+    try:
+        if parse_address(address)[0] != "inproc":
+            get_address_host_port(address)
+    except ValueError as exc:
+        raise CampaignError("scheduler", f"malformed address {address!r}: {exc}") from None
     try:
         return Client(address, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
