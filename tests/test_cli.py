@@ -123,6 +123,8 @@ def _goal_in_standoff(tmp_path: Path) -> Path:
         (lambda t, g: ["run", g, "--seed", "-1"], "--seed: must be >= 0 (got -1)"),
         (lambda t, g: ["run", g, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
          "--workers: not used with --scheduler"),
+        # Path("") is the current directory: the campaign was written there.
+        (lambda t, g: ["reproduce", "--out", ""], "--out: must name a directory"),
         (lambda t, g: ["run", g, "--colour"], "unrecognized arguments: --colour"),
         (lambda t, g: [], "the following arguments are required: COMMAND"),
     ],

@@ -100,6 +100,13 @@ def _int(option: str, text: str | None, minimum: int) -> int | None:
     return value
 
 
+def _out(text: str | None) -> Path | None:
+    # Path("") is the current directory: a blank --out would write the campaign there.
+    if text is not None and not text.strip():
+        raise _UsageError("--out: must name a directory (got an empty string)")
+    return None if text is None else Path(text)
+
+
 def _names(option: str, text: str, registry: Mapping[str, Any], what: str) -> list[str]:
     names = [part.strip() for part in text.split(",")]
     if not any(names) or not all(names):
@@ -197,7 +204,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                          scenario.filter.name if args.filters is None else args.filters,
                          FILTERS, "filter")
         cases = check_cases((s, f) for s in strategies for f in filters)
-        out = Path(args.out) if args.out is not None else default_out_dir(scenario)
+        out = _out(args.out) or default_out_dir(scenario)
         check_out_dir(out, scenario, seed, cases, args.resume)
         local = args.scheduler is None
         existing = count_run_files(out) if args.resume else 0
@@ -283,12 +290,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     seed = _int("--seed", args.seed, 0)
     workers = _int("--workers", args.workers, 1)
     sweep_runs = _int("--sweep-runs", args.sweep_runs, 0)
+    out = _out(args.out)
     from bearingsonly.reproduce import reproduce  # here: it loads the report's matplotlib
 
     kwargs: dict[str, Any] = {"runs": runs, "workers": workers, "seed": seed,
                               "sweep_runs": sweep_runs}
-    if args.out is not None:
-        kwargs["out"] = Path(args.out)
+    if out is not None:
+        kwargs["out"] = out
     try:
         path = reproduce(**kwargs)
     except ScenarioError as exc:
