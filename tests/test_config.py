@@ -428,6 +428,20 @@ BAD_INPUTS = [
      "must be >= 1e-06"),
     ("vel-std-huge", _set("filter.velocity_std_km_s", 1e300), "filter.velocity_std_km_s",
      "must be <= 1 "),
+    # Each validated and then failed the run (exit 1) or ran for hours: 1e308 km
+    # overflowed the first range, α = 1e-300 gave n + λ = 0 (α = 100: the UKF diverged),
+    # 100,000 GS-CKF components did not finish 30 steps in 5 min.
+    ("position-huge", _set("target.position_km", [1e308, 0.0]), "target.position_km[0]",
+     "must be <= 10000 (got 1e+308)"),
+    ("observer-position-huge", _set("observer.position_km", [0.0, -2e4]),
+     "observer.position_km[1]", "must be >= -10000"),
+    ("velocity-huge", _set("target.velocity_km_s", [0.0, 1e300]), "target.velocity_km_s[1]",
+     "must be <= 1 "),
+    ("speed-huge", _set("observer.speed_km_s", 2.0), "observer.speed_km_s", "must be <= 1 "),
+    ("alpha-tiny", _set("filter.alpha", 1e-300), "filter.alpha", "must be >= 0.0001"),
+    ("alpha-huge", _set("filter.alpha", 100.0), "filter.alpha", "must be <= 1 "),
+    ("components-huge", _set("filter.components", 100000), "filter.components",
+     "must be <= 1000"),
     # Found by a review: the stand-off check ran before arrive_by_s was checked and
     # built one array element per step (OverflowError, MemoryError tracebacks).
     ("deadline-huge-standoff",

@@ -117,7 +117,7 @@ def test_filter_keys_reach_the_filters():
         ({"regularisation": -1.0}, "filter.regularisation", "must be >= 0"),
         ({"components": 0}, "filter.components", "must be >= 1"),
         ({"prune_weight": 1.0}, "filter.prune_weight", "must be < 1"),
-        ({"alpha": 0.0}, "filter.alpha", "must be > 0"),
+        ({"alpha": 0.0}, "filter.alpha", "must be >= 0.0001"),
         ({"kappa": -4.0}, "filter.kappa", "must be > -4"),
         ({"particle": 5}, "filter.particle", "unknown key (did you mean 'particles'?)"),
     ],

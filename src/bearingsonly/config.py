@@ -19,8 +19,8 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
 
     [target]
     motion = "constant_velocity"      # required: "constant_velocity" (1) or "static"
-    position_km = [100.0, 100.0]      # required: true initial position
-    velocity_km_s = [0.0, 0.0]        # constant_velocity only
+    position_km = [100.0, 100.0]      # required: true initial position; |x|, |y| <= 1e4
+    velocity_km_s = [0.0, 0.0]        # constant_velocity only; |vx|, |vy| <= 1
     q_km2_s3 = 1e-11                  # constant_velocity only, >= 0; design: "The value of q"
     name = "target"                   # optional; unique names, shown in results and reports
     weight = 1.0                      # > 0: the target's weight in reward.targets
@@ -32,7 +32,7 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
 
     [observer]
     position_km = [0.0, 0.0]          # required
-    speed_km_s = 0.1                  # > 0
+    speed_km_s = 0.1                  # 0 < . <= 1
     course_deg = 45.0                 # initial course, counter-clockwise from east (27)
     max_turn_deg = 60.0               # 0 < max_turn <= 180: course change per step
     actions = 7                       # >= 1 course changes evenly over ±max_turn
@@ -51,10 +51,10 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
     q_km2_s3 = <target.q_km2_s3>      # >= 0, moving targets only: filter's own q
     init = "gaussian"                 # or "bearing_range": along the first bearing, range prior
     range_min_km = 0.0                # >= 0: with "bearing_range", ranges <= this are redrawn
-    alpha = 1.0                       # > 0: UKF scaled-unscented α
+    alpha = 1.0                       # 1e-4 <= . <= 1: UKF scaled-unscented α
     beta = 2.0                        # UKF β
     kappa = 1.0                       # > -n (state size): UKF κ
-    components = 8                    # >= 1: GS-CKF range components (1 = the CKF)
+    components = 8                    # 1 <= . <= 1000: GS-CKF range components (1 = CKF)
     prune_weight = 1e-4               # 0 <= . < 1: GS-CKF components lighter are removed
     merge_distance = 0.5              # >= 0: GS-CKF merges closer components (Mahalanobis)
     particles = 10000                 # >= 2: PF particles per run
@@ -286,7 +286,26 @@ def _within(lo: float, hi: float) -> Any:
 
 #: Largest ``[observer] actions``: one turn per degree of ±180°.
 MAX_ACTIONS = 361
-_Vec2 = Annotated[tuple[_Finite, _Finite], BeforeValidator(_as_pair)]
+#: Largest coordinate of a position (km): the model's plane is a local flat map, and
+#: 1e308 km validated and then overflowed the first range computed (exit 1).
+COORD_KM_LIMIT = 1e4
+#: Largest speed (km/s): of the observer, and of each component of a target's velocity
+#: (Mach 3; a ground target or a UAV far beyond what the models are written for).
+SPEED_KM_S_LIMIT = 1.0
+#: Numerical range of the UKF's α: the scaled unscented transform's 1e-4 <= α <= 1
+#: (at 1e-300, n + λ = 0; at 100 the sigma points are 100 σ out and the UKF diverged).
+UKF_ALPHA_RANGE = (1e-4, 1.0)
+#: Most GS-CKF range components: 100,000 validated and ran for hours (1,000 take 3 s
+#: for 30 steps; the range-parametrised filters of the literature use tens).
+MAX_COMPONENTS = 1000
+_Coord = Annotated[
+    float, Field(strict=True, allow_inf_nan=False, ge=-COORD_KM_LIMIT, le=COORD_KM_LIMIT)
+]
+_Speed = Annotated[
+    float, Field(strict=True, allow_inf_nan=False, ge=-SPEED_KM_S_LIMIT, le=SPEED_KM_S_LIMIT)
+]
+_Vec2 = Annotated[tuple[_Coord, _Coord], BeforeValidator(_as_pair)]
+_Velocity = Annotated[tuple[_Speed, _Speed], BeforeValidator(_as_pair)]
 
 # Attribute docstrings become the fields' descriptions: the scenario-file reference of the
 # documentation is generated from them (docs/conf.py), so it cannot drift from the schema.
@@ -314,7 +333,7 @@ class TargetConfig(BaseModel):
     """Target motion model: ``"constant_velocity"`` (1) or ``"static"`` (2-state, F = I, Q = 0)."""
     position_km: _Vec2
     """True initial target position ``[x, y]``."""
-    velocity_km_s: _Vec2 = (0.0, 0.0)
+    velocity_km_s: _Velocity = (0.0, 0.0)
     """True initial target velocity ``[vx, vy]``; moving targets only."""
     q_km2_s3: _NonNegative = 1e-11
     """Process-noise intensity q of the true motion (1); moving targets only. See the design
@@ -354,7 +373,9 @@ class ObserverConfig(BaseModel):
 
     position_km: _Vec2
     """Initial observer position ``[x, y]``."""
-    speed_km_s: _Positive = 0.1
+    speed_km_s: Annotated[
+        float, Field(strict=True, allow_inf_nan=False, gt=0, le=SPEED_KM_S_LIMIT)
+    ] = 0.1
     """Constant observer speed v of (27)."""
     course_deg: _Finite = 45.0
     """Initial course, counter-clockwise from east (27)."""
@@ -429,13 +450,13 @@ class FilterConfig(BaseModel):
     the run's own stream (the literature's rejection of near-zero prior ranges; 0 = only
     the non-positive draws).
     """
-    alpha: _Positive = 1.0
+    alpha: _within(*UKF_ALPHA_RANGE) = 1.0
     """UKF: scaled-unscented α (λ = α²(n + κ) − n)."""
     beta: _Finite = 2.0
     """UKF: β (2 is optimal for a Gaussian prior)."""
     kappa: _Finite = 1.0
     """UKF: κ, > −n (the state size)."""
-    components: _Count = 8
+    components: Annotated[int, Field(strict=True, ge=1, le=MAX_COMPONENTS)] = 8
     """GS-CKF: number of range components (1 = the CKF)."""
     prune_weight: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=1)] = 1e-4
     """GS-CKF: components lighter than this are removed."""
