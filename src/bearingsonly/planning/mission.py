@@ -365,13 +365,8 @@ def standoff_disc_radius(mission: Mission, cov: NDArray[np.float64], velocity: A
 
     Parameters
     ----------
-    mission : Mission
-    cov : ndarray, shape (n, n)
-        Belief covariance (position first, km²).
-    velocity : array_like, shape (2,)
-        Estimated target velocity (km/s).
-    dt : float
-        Step (s).
+    mission, cov, velocity, dt
+        As :func:`standoff_radius`.
     lookahead : int
         Legs of continuation.
 
