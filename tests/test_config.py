@@ -411,10 +411,6 @@ BAD_INPUTS = [
     ("preset-table", _set("planner.preset", {"a": 1}), "planner.preset", "one of"),
     ("duration-overflow", lambda d: d.update(duration_s=1e308, dt_s=0.5), "duration_s",
      "finite number of steps"),
-    # 1800 s at 1e-6 s steps validated (1.8e9 steps) and its messages printed the step
-    # count to every digit; at most 100,000 steps (config.MAX_STEPS).
-    ("too-many-steps", lambda d: d.update(dt_s=1e-6), "duration_s",
-     "must be at most 100000 steps of dt_s = 1e-06 (got 1.8e+09 steps)"),
     # Numerical ranges: each of these validated and then failed the run with exit 1
     # (1e-9°: 'Singular matrix' in the planning limit; 1e300 km: OverflowError).
     ("sigma-tiny", _set("sensor.sigma_deg", 1e-9), "sensor.sigma_deg",

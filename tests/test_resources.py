@@ -91,6 +91,21 @@ def test_a_run_that_cannot_fit_names_duration_s():
     check_run_fits(scenario_of(10.0 * most, "static"), memory=24 * GiB)
 
 
+def test_a_run_of_absurdly_many_steps_is_one_short_line():
+    # 1800 s at 1e-300 s steps: the message printed all 303 digits of the step count
+    # and a 291-digit PiB figure.
+    tiny = parse_scenario(
+        {"name": "r", "duration_s": 1800.0, "dt_s": 1e-300,
+         "target": {"motion": "static", "position_km": [30.0, 30.0]},
+         "observer": {"position_km": [0.0, 0.0]}}
+    )
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(tiny, memory=24 * GiB)
+    assert err.value.key == "duration_s"
+    assert "one run of 1.8e+303 steps needs about 1.99e+291 PiB of memory" in str(err.value)
+    assert len(str(err.value)) < 200
+
+
 def test_campaign_too_big_for_memory_or_disk(tmp_path):
     s = scenario_of(1800.0)
     fits = check_resources(s, 100, 3, 2, tmp_path / "c", memory=24 * GiB, disk=100 * GiB)

@@ -14,7 +14,7 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
 
     name = "scenario4"                # required; letters, digits, '_', '-', '.'
     description = ""                  # free text
-    duration_s = 1800.0               # required, > 0, a whole number (<= 100000) of steps dt_s
+    duration_s = 1800.0               # required, > 0, a whole number of steps dt_s
     dt_s = 10.0                       # required, > 0: measurement / decision interval
 
     [target]
@@ -195,12 +195,6 @@ MIN_SEPARATION_KM = 1e-3
 # Relative tolerance for "a whole number of steps" (10 s steps of 1800 s are exact;
 # 0.3 s / 0.1 s is 2.9999999999999996 in floating point).
 _STEP_RTOL = 1e-9
-
-#: The most steps ``duration_s / dt_s`` a scenario may have. A day at 1 s steps is
-#: 86,400; beyond this a run's records (several arrays per step and case) and its
-#: time are out of any campaign's reach, and such a ratio is a typing error (a 1e-6 s
-#: step) far more often than an intent.
-MAX_STEPS = 100_000
 
 # How many problems one error line lists before it says "(+N more)".
 _MAX_LISTED = 3
@@ -783,9 +777,6 @@ class Scenario(BaseModel):
     def _consistent(self) -> Scenario:
         dt = self.dt_s
         _whole_steps("duration_s", self.duration_s, dt)
-        if self.duration_s / dt > MAX_STEPS * (1 + _STEP_RTOL):
-            raise _Problem("duration_s", f"must be at most {MAX_STEPS} steps of dt_s = {dt!r} "
-                                         f"(got {self.duration_s / dt:.6g} steps)")
         _whole_steps("planner.horizon_s", self.planner.horizon_s, dt)
         _whole_steps("planner.replan_every_s", self.planner.replan_every_s, dt)
         if self.planner.replan_every_s > self.planner.horizon_s * (1 + _STEP_RTOL):

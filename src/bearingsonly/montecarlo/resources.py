@@ -220,9 +220,15 @@ def _size(n: float) -> str:
     """``1.5 GiB``-style rendering of a byte count."""
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if n < 1024 or unit == "PiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+            return (f"{n:.0f} {unit}" if unit == "B"
+                    else f"{n:.1f} {unit}" if n < 1e6 else f"{n:.3g} {unit}")
         n /= 1024
     raise AssertionError("unreachable")
+
+
+def _count(n: int) -> str:
+    """``1,234,567``-style, or ``3e+302`` past 10¹⁵ (a 1e-300 s step has 300 digits)."""
+    return f"{n:,}" if n < 10**15 else f"{n:.3g}"
 
 
 def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
@@ -254,8 +260,8 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
         most = max(int((have - BASE_PROCESS_BYTES - PLANNER_BYTES) / per_step) - 1, 0)
         raise CampaignError(
             "duration_s",
-            f"one run of {scenario.steps:,} steps needs about {_size(need)} of memory, more "
-            f"than the {_size(have)} available; at most about {most:,} steps "
+            f"one run of {_count(scenario.steps)} steps needs about {_size(need)} of memory, "
+            f"more than the {_size(have)} available; at most about {most:,} steps "
             f"(duration_s <= {most * scenario.dt_s:.6g}) fit",
         )
 
