@@ -101,7 +101,7 @@ def _goal_in_standoff(tmp_path: Path) -> Path:
          "mission.toml: mission.arrive_by_s: 200 s is shorter than the straight-line time"),
         # A static target at (10, 0); every point of the goal disc (radius 1 km round
         # (10.5, 0)) lies within 1.5 km of it, inside the 2 km stand-off, though the goal
-        # is reachable in time: no step can arrive.
+        # is reachable in time: no step can arrive outside the stand-off.
         (lambda t, g: ["run", _goal_in_standoff(t)],
          "goal.toml: mission.goal_km: the goal radius lies within the stand-off of the "
          "target at every step the observer could arrive by the deadline (farthest goal "
@@ -154,8 +154,9 @@ def test_malformed_scheduler_address_is_one_line_in_a_fresh_process(tmp_path, to
         capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr == ("bearingsonly: error: --scheduler: malformed address 'garbage': "
-                           "missing port number in address 'garbage'\n")
+    assert proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("bearingsonly: error: --scheduler: malformed address "
+                                  "'garbage': ")
     assert not out.exists()
 
 

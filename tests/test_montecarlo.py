@@ -121,6 +121,24 @@ def test_cases_of_a_run_share_truth_and_initial_estimate(scenario):
 # --------------------------------------------------------------------------- executors
 
 
+@pytest.mark.parametrize("address", [
+    "tcp://127.0.0.1:8786", "127.0.0.1:8786", "localhost:8786", "tls://10.0.0.1:8786",
+    "ws://host:8786", "wss://host:8786", "tcp://[::1]:8786", "[::1]:8786",
+    "inproc://192.168.1.1/1234/1", "ucx://host:13337",
+])
+def test_every_address_form_dask_accepts_passes_the_check(address):
+    montecarlo.executors.check_address(address)  # no CampaignError
+
+
+@pytest.mark.parametrize("address", ["garbage", "tcp://host", "tcp://host:", "tcp://[::1]",
+                                     "tcp://host:abc", "foo://host:1"])
+def test_a_malformed_address_is_refused_naming_the_scheduler(address):
+    with pytest.raises(montecarlo.CampaignError) as err:
+        montecarlo.executors.check_address(address)
+    assert err.value.key == "scheduler"
+    assert err.value.reason.startswith(f"malformed address {address!r}: ")
+
+
 def test_two_local_workers_give_identical_results(scenario, serial, tmp_path):
     pool = run_campaign(scenario, runs=6, seed=11, cases=CASES, workers=2, out=tmp_path / "p")
     assert pool.computed == 6 and pool.reused == 0

@@ -103,7 +103,7 @@ def _int(option: str, text: str | None, minimum: int) -> int | None:
 def _out(text: str | None) -> Path | None:
     # Path("") is the current directory: a blank --out would write the campaign there.
     if text is not None and not text.strip():
-        raise _UsageError("--out: must name a directory (got an empty string)")
+        raise _UsageError(f"--out: must name a directory (got {text!r})")
     return None if text is None else Path(text)
 
 

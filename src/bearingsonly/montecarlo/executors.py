@@ -137,25 +137,44 @@ def pool(
                 pool.shutdown(wait=True)
 
 
-def connect(address: str) -> Any:
-    """A Dask client of the scheduler at ``address`` (``tcp://host:port`` or ``host:port``).
+#: Dask transports whose address is ``scheme://host:port``.
+_HOST_PORT_SCHEMES = frozenset({"tcp", "tls", "ws", "wss"})
 
-    A malformed address is refused before a ``Client`` exists: a client built on one
-    fails in its destructor, which prints a traceback after the error and holds the
-    process 20 s.
+
+def check_address(address: str) -> None:
+    """Refuse a malformed Dask scheduler address before a ``Client`` exists.
+
+    A client built on one (``garbage``: no port) fails in its destructor, which prints a
+    traceback after the error and holds the process 20 s. The scheme must be an installed
+    transport; the host:port ones (tcp, tls, ws, wss) must give both, the others
+    (``inproc``, ``ucx``, plugins) parse the rest themselves.
+
+    Raises
+    ------
+    CampaignError
+        ``key = "scheduler"``.
     """
+    from distributed.comm.addressing import get_address_host_port, parse_address
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme = parse_address(address)[0]
+        get_backend(scheme)  # an unknown scheme (the installed transports are known)
+        if scheme in _HOST_PORT_SCHEMES:
+            get_address_host_port(address)
+    except ValueError as exc:
+        raise CampaignError("scheduler", f"malformed address {address!r}: {exc}") from None
+
+
+def connect(address: str) -> Any:
+    """A Dask client of the scheduler at ``address`` (``tcp://host:port`` or ``host:port``)."""
     try:
         from distributed import Client
-        from distributed.comm.addressing import get_address_host_port, parse_address
     except ImportError:
         raise CampaignError(
             "scheduler", "needs the dask extra: pip install 'bearingsonly[dask]'"
         ) from None
-    try:
-        if parse_address(address)[0] != "inproc":
-            get_address_host_port(address)
-    except ValueError as exc:
-        raise CampaignError("scheduler", f"malformed address {address!r}: {exc}") from None
+    check_address(address)
     try:
         return Client(address, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -216,7 +216,6 @@ class Strategy(Protocol):
     def decide(self, ctx: DecisionContext, *, rng: np.random.Generator) -> Decision: ...
 
 
-
 def feasible_actions(
     observer_xy: NDArray[np.float64],
     course: float,
