@@ -136,6 +136,21 @@ def test_fixed_flies_straight_toward_the_initial_estimate_without_threats():
     assert np.all(run.course[2:] == run.course[1])
 
 
+def test_fixed_turns_at_the_largest_rate_then_holds_the_course():
+    # Heading south, with the estimate near 45°: 135° to turn, more than two ±60° turns.
+    # Two turns of +60° (-90° -> -30° -> 30°), then the nearest of the 20° actions to the
+    # estimate's bearing, then that course held. An "always straight" strategy stays at
+    # -90° (the test above catches it by 0.6° only).
+    scenario = bo.parse_scenario({**BASE, "observer": {"position_km": [0.0, 0.0],
+                                                        "course_deg": -90.0}})
+    run = bo.simulate(scenario, strategy="fixed", seed=0)
+    goal = np.arctan2(run.estimate[0, 1], run.estimate[0, 0])
+    assert abs(np.rad2deg(goal) - 45.0) < 30.0  # the premise: more than 120° to turn
+    np.testing.assert_allclose(run.course[:3], np.deg2rad([-90.0, -30.0, 30.0]), atol=1e-12)
+    assert abs(run.course[3] - goal) < np.deg2rad(10.0) + 1e-12
+    assert np.all(run.course[4:] == run.course[3])
+
+
 def test_escape_takes_the_action_away_from_the_nearest_threat():
     scenario = bo.parse_scenario({**BASE, "threats": [{"position_km": [1.5, 0.0],
                                                        "keepout_km": 0.5}]})
