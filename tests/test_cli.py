@@ -313,6 +313,36 @@ def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
     assert not (out / "results.nc").exists()
 
 
+def test_sigkill_of_the_command_line_takes_its_workers_with_it(tmp_path, toml):
+    # SIGKILL to the command line alone: it cannot stop its workers, which are the
+    # forkserver's children; they must notice and end (they finished their run and then
+    # waited for ever, with the forkserver and the resource tracker).
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bearingsonly", "run", str(toml), "--runs", "200",
+         "--strategies", "fixed,random", "--filters", "ckf", "--out", str(out),
+         "--no-report", "--workers", "2"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while len(_finished(out / "runs")) < 2:
+            assert proc.poll() is None, "the campaign ended before it could be killed"
+            assert time.monotonic() < deadline, "no run finished within 60 s"
+            time.sleep(0.01)
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 10.0
+        while _group_alive(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        alive = _group_alive(proc.pid)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL
+    assert not alive, "worker processes outlived the command line's SIGKILL by 10 s"
+
+
 # --------------------------------------------------------------------------- other commands
 
 

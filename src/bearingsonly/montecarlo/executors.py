@@ -11,6 +11,8 @@ import itertools
 import multiprocessing
 import multiprocessing.forkserver
 import os
+import select
+import threading
 import uuid
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -70,6 +72,29 @@ def _terminate(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
 
 
+def _exit_with(parent: int) -> None:
+    """Pool initializer: end this worker when ``parent``, the process that made the pool, ends.
+
+    The workers are the forkserver's children, not the campaign's: a SIGKILL of the
+    campaign, which has no chance to stop them, left them to finish their run and then
+    wait for ever. A pidfd (Linux 5.3 and later) becomes readable when ``parent`` exits
+    and cannot be confused with a process that reuses its pid; without one (another
+    system), the worker keeps the old behaviour.
+    """
+    try:
+        fd = os.pidfd_open(parent)
+    except ProcessLookupError:
+        os._exit(1)
+    except (AttributeError, OSError):
+        return
+
+    def watch() -> None:
+        select.select([fd], [], [])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="bearingsonly-exit-with-parent", daemon=True).start()
+
+
 def new_pool(workers: int) -> ProcessPoolExecutor:
     """A pool of ``workers`` processes forked from a warm forkserver, one BLAS thread each.
 
@@ -83,7 +108,8 @@ def new_pool(workers: int) -> ProcessPoolExecutor:
     ctx.set_forkserver_preload(["bearingsonly.montecarlo", "bearingsonly.montecarlo.warmup"])
     with _one_thread_per_process():
         multiprocessing.forkserver.ensure_running()
-        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                   initializer=_exit_with, initargs=(os.getpid(),))
 
 
 def pool(
