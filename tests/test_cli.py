@@ -280,10 +280,10 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
-    # SIGTERM to the command line alone (not its group): it must stop its worker
-    # processes itself, which would otherwise outlive it and keep computing.
-    out = tmp_path / "terminated"
+def _signal_mid_campaign(toml: Path, out: Path, sig: int) -> tuple[int, str, bool]:
+    """Start a 2-worker campaign in its own session, send ``sig`` to the command line
+    alone (not its group) once 2 runs are done; its exit status, its stderr, and whether
+    any process of its group is still alive 10 s after it ended."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "bearingsonly", "run", str(toml), "--runs", "200",
          "--strategies", "fixed,random", "--filters", "ckf", "--out", str(out),
@@ -293,10 +293,10 @@ def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
     try:
         deadline = time.monotonic() + 60.0
         while len(_finished(out / "runs")) < 2:
-            assert proc.poll() is None, "the campaign ended before it could be terminated"
+            assert proc.poll() is None, "the campaign ended before the signal"
             assert time.monotonic() < deadline, "no run finished within 60 s"
             time.sleep(0.01)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=60)
         deadline = time.monotonic() + 10.0
         while _group_alive(proc.pid) and time.monotonic() < deadline:
@@ -306,7 +306,15 @@ def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
         if _group_alive(proc.pid):
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert proc.returncode == 128 + signal.SIGTERM
+    return proc.returncode, stderr, alive
+
+
+def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
+    # The command line must stop its worker processes itself, which would otherwise
+    # outlive it and keep computing.
+    out = tmp_path / "terminated"
+    code, stderr, alive = _signal_mid_campaign(toml, out, signal.SIGTERM)
+    assert code == 128 + signal.SIGTERM
     assert "terminated; the finished runs are kept" in stderr
     assert not alive, "worker processes outlived the command line"
     assert 2 <= len(_finished(out / "runs")) < 200
@@ -314,32 +322,11 @@ def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
 
 
 def test_sigkill_of_the_command_line_takes_its_workers_with_it(tmp_path, toml):
-    # SIGKILL to the command line alone: it cannot stop its workers, which are the
+    # SIGKILL leaves the command line no chance to stop its workers, which are the
     # forkserver's children; they must notice and end (they finished their run and then
     # waited for ever, with the forkserver and the resource tracker).
-    out = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bearingsonly", "run", str(toml), "--runs", "200",
-         "--strategies", "fixed,random", "--filters", "ckf", "--out", str(out),
-         "--no-report", "--workers", "2"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-    )
-    try:
-        deadline = time.monotonic() + 60.0
-        while len(_finished(out / "runs")) < 2:
-            assert proc.poll() is None, "the campaign ended before it could be killed"
-            assert time.monotonic() < deadline, "no run finished within 60 s"
-            time.sleep(0.01)
-        proc.kill()
-        proc.wait()
-        deadline = time.monotonic() + 10.0
-        while _group_alive(proc.pid) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        alive = _group_alive(proc.pid)
-    finally:
-        if _group_alive(proc.pid):
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == -signal.SIGKILL
+    code, _, alive = _signal_mid_campaign(toml, tmp_path / "killed", signal.SIGKILL)
+    assert code == -signal.SIGKILL
     assert not alive, "worker processes outlived the command line's SIGKILL by 10 s"
 
 
