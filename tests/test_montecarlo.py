@@ -13,6 +13,8 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -119,6 +121,31 @@ def test_cases_of_a_run_share_truth_and_initial_estimate(scenario):
 
 
 # --------------------------------------------------------------------------- executors
+
+
+def test_glibc_heap_stops_the_page_faults_of_distributeds_trim_threshold():
+    # A process started as distributed starts its workers (MALLOC_TRIM_THRESHOLD_=65536):
+    # each 1 MiB temporary is mapped afresh, 256 page faults each; after glibc_heap the
+    # heap keeps it. Counted with getrusage (page faults, not time).
+    code = """
+import resource, numpy as np
+from bearingsonly.montecarlo.executors import glibc_heap
+def faults():
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(200):
+        np.ones(2**17).sum()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+before = faults()
+assert glibc_heap()
+faults()
+print(before, faults())
+"""
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    before, after = int(out[0]), int(out[1])
+    assert before > 200 * 256 // 2, before  # the premise: a fresh mapping per array
+    assert after < before // 20, (before, after)
 
 
 @pytest.mark.parametrize("address", [

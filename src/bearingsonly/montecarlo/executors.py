@@ -7,6 +7,7 @@ Each executor takes the campaign's task and the run indices still to do and yiel
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import itertools
 import multiprocessing
 import multiprocessing.forkserver
@@ -26,7 +27,10 @@ from bearingsonly.config import Scenario
 from bearingsonly.montecarlo.errors import CampaignError, RunError
 from bearingsonly.montecarlo.runs import run_one
 
-__all__ = ["MAX_POOL_FAILURES", "connect", "dask", "new_pool", "pool", "serial"]
+__all__ = [
+    "MAX_POOL_FAILURES", "check_address", "connect", "dask", "glibc_heap", "new_pool", "pool",
+    "serial",
+]
 
 #: Pool breaks (dead worker processes) in a row, without a finished run, before giving up.
 MAX_POOL_FAILURES = 3
@@ -209,11 +213,41 @@ def connect(address: str) -> Any:
         ) from None
 
 
+# glibc's mallopt parameters, and the ceilings its dynamic thresholds reach on 64-bit.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD_MAX = 32 << 20
+
+
+def glibc_heap() -> bool:
+    """Give this process's heap the thresholds glibc's own dynamic rule settles at.
+
+    distributed starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also
+    switches off glibc's dynamic mmap threshold: every temporary array above 128 KiB is
+    then mapped and unmapped, page faults included, and a scenario-4 run's planning took
+    1.7× as long on a ``LocalCluster`` worker as in the local pool (1.32 against 0.78 s).
+    Run on the workers at the start of a Dask campaign; the pool's workers need nothing.
+
+    Returns
+    -------
+    bool
+        False where there is no glibc ``mallopt`` (the heap is left as it is).
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_MAX)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX))
+
+
 def dask(
     task: Task, todo: Sequence[int], client: Any
 ) -> Iterator[tuple[int, dict[str, NDArray[Any]]]]:
     from distributed import as_completed
 
+    # Workers that join later keep distributed's heap settings: slower, not different.
+    client.run(glibc_heap)
     threads = sum(client.nthreads().values())
     window = max(2 * threads, 2)
     token = uuid.uuid4().hex[:12]
