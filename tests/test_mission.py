@@ -205,7 +205,8 @@ def test_mdp_tree_keeps_the_masks_standoff_disc_along_the_whole_leg():
     # |v̂| = 0.01 km/s) widened by the target's motion over SAFETY_LOOKAHEAD = 3 legs.
     p = _problem(standoff_km=1.05)
     mean, cov = np.array([2.0, 0.0, -0.01, 0.0]), np.eye(4) * 1e-4
-    r = standoff_disc_radius(p.mission, cov, state_velocity(mean), DT)
+    v = state_velocity(mean)
+    r = standoff_disc_radius(standoff_radius(p.mission, cov, v, DT), v, DT)
     assert r == pytest.approx(1.05 + 0.02 + 0.1 + 0.3)
     ctx = DecisionContext(0, np.zeros(2), 0.0, mean, cov, 10, True)
     assert standoff_discs(ctx, p)[0][0][1] == r

@@ -292,12 +292,8 @@ UKF_ALPHA_RANGE = (1e-4, 1.0)
 #: Most GS-CKF range components: 100,000 validated and ran for hours (1,000 take 3 s
 #: for 30 steps; the range-parametrised filters of the literature use tens).
 MAX_COMPONENTS = 1000
-_Coord = Annotated[
-    float, Field(strict=True, allow_inf_nan=False, ge=-COORD_KM_LIMIT, le=COORD_KM_LIMIT)
-]
-_Speed = Annotated[
-    float, Field(strict=True, allow_inf_nan=False, ge=-SPEED_KM_S_LIMIT, le=SPEED_KM_S_LIMIT)
-]
+_Coord = _within(-COORD_KM_LIMIT, COORD_KM_LIMIT)
+_Speed = _within(-SPEED_KM_S_LIMIT, SPEED_KM_S_LIMIT)
 _Vec2 = Annotated[tuple[_Coord, _Coord], BeforeValidator(_as_pair)]
 _Velocity = Annotated[tuple[_Speed, _Speed], BeforeValidator(_as_pair)]
 
@@ -333,6 +329,11 @@ class TargetConfig(BaseModel):
     """Process-noise intensity q of the true motion (1); moving targets only. See the design
     decisions, "The value of q".
     """
+
+    def initial_state(self) -> NDArray[np.float64]:
+        """True initial state ``[x, y, vx, vy]`` (km, km/s), shape (4,); a static target's
+        velocity is zero (it may not set one)."""
+        return np.array([*self.position_km, *self.velocity_km_s], dtype=float)
 
     @model_validator(mode="after")
     def _static_has_no_dynamics(self) -> TargetConfig:
@@ -915,11 +916,9 @@ class Scenario(BaseModel):
         first = math.ceil(earliest_s / self.dt_s * (1 - _STEP_RTOL)) * self.dt_s
         last = round(deadline / self.dt_s) * self.dt_s
         for i, t in enumerate(self.target_list):
-            v = (np.zeros(2) if t.motion == "static"
-                 else np.asarray(t.velocity_km_s, dtype=float))
-            p0 = np.asarray(t.position_km, dtype=float)
-            far = max(float(np.hypot(*(p0 + first * v - goal))),
-                      float(np.hypot(*(p0 + last * v - goal)))) + radius
+            x0 = t.initial_state()
+            far = max(float(np.hypot(*(x0[:2] + s * x0[2:] - goal))) for s in (first, last))
+            far += radius
             if far < m.standoff_km:
                 which = "the target" if self.target is not None else f"targets[{i}]"
                 raise _Problem(
@@ -1085,9 +1084,7 @@ class Scenario(BaseModel):
         A static target gets zero velocity; its filter state is the first two
         entries (``initial_target_state()[:motion().ndim]``).
         """
-        x, y = self._primary.position_km
-        vx, vy = (0.0, 0.0) if self.is_static else self._primary.velocity_km_s
-        return np.array([x, y, vx, vy], dtype=float)
+        return self._primary.initial_state()
 
     def prior_cov(self) -> NDArray[np.float64]:
         """Initial covariance P0 (n, n) for the filter's state: n = 2 (static) or 4 (CV).

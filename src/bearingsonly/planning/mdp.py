@@ -755,8 +755,9 @@ def plan(
     mission = problem.mission
     standoff = disc = 0.0
     if mission is not None:
-        standoff = standoff_radius(mission, cov, state_velocity(mean), problem.dt)
-        disc = standoff_disc_radius(mission, cov, state_velocity(mean), problem.dt)
+        velocity = state_velocity(mean)
+        standoff = standoff_radius(mission, cov, velocity, problem.dt)
+        disc = standoff_disc_radius(standoff, velocity, problem.dt)
     problem = belief_problem(problem, cov)
     detour = (
         detour_map(mean[:2], problem.reward.threats) if problem.terminal == "closing" else None
@@ -936,11 +937,11 @@ def plan_targets(
         # (tested once) only with goal_in_tree.
         for o, (m_o, c_o) in enumerate(targets):
             v_o = state_velocity(m_o)
+            standoff = standoff_radius(problem.mission, c_o, v_o, problem.dt)
             levels = mission_prune(
                 levels, paths[o], prob, start_s=start_s,
                 goal_reached=goal_reached or not problem.goal_in_tree or o > 0,
-                standoff_km=standoff_radius(problem.mission, c_o, v_o, problem.dt),
-                disc_km=standoff_disc_radius(problem.mission, c_o, v_o, problem.dt))
+                standoff_km=standoff, disc_km=standoff_disc_radius(standoff, v_o, problem.dt))
     t2 = time.perf_counter()
     extra = [np.zeros((level.size, prob.actions.shape[0])) for level in levels[:-1]]
     if threat_scale != 1.0:

@@ -354,31 +354,35 @@ def standoff_radius(mission: Mission, cov: NDArray[np.float64], velocity: ArrayL
         np.hypot(*np.asarray(velocity, dtype=float)[:2])) * dt
 
 
-def standoff_disc_radius(mission: Mission, cov: NDArray[np.float64], velocity: ArrayLike,
-                         dt: float, lookahead: int = SAFETY_LOOKAHEAD) -> float:
+def standoff_disc_radius(radius: float, velocity: ArrayLike, dt: float,
+                         lookahead: int = SAFETY_LOOKAHEAD) -> float:
     """Radius (km) of the stand-off disc the strategies keep out of, as a keep-out radius.
 
-    :func:`standoff_radius` widened by the target's motion over ``lookahead`` legs,
-    ``|v̂| lookahead Δt``: the strategies test an action's continuation against the
-    disc of the decision, and the target moves meanwhile. The MDP's tree prunes its
-    legs with the same radius (:func:`bearingsonly.planning.mdp.mission_prune`).
+    The stand-off ``radius`` (:func:`standoff_radius`) widened by the target's motion
+    over ``lookahead`` legs, ``|v̂| lookahead Δt``: the strategies test an action's
+    continuation against the disc of the decision, and the target moves meanwhile. The
+    MDP's tree prunes its legs with the same radius
+    (:func:`bearingsonly.planning.mdp.mission_prune`).
 
     Parameters
     ----------
-    mission, cov, velocity, dt
-        As :func:`standoff_radius`.
+    radius : float
+        :func:`standoff_radius` of the same belief (km; 0 = no stand-off).
+    velocity : array_like, shape (2,)
+        Estimated target velocity (km/s).
+    dt : float
+        Step (s).
     lookahead : int
         Legs of continuation.
 
     Returns
     -------
     float
-        0 when the mission has no stand-off.
+        0 when ``radius`` is 0 (no stand-off).
     """
-    r = standoff_radius(mission, cov, velocity, dt)
-    if r <= 0:
+    if radius <= 0:
         return 0.0
-    return r + float(np.hypot(*np.asarray(velocity, dtype=float)[:2])) * lookahead * dt
+    return radius + float(np.hypot(*np.asarray(velocity, dtype=float)[:2])) * lookahead * dt
 
 
 def segment_clear_of_disc(

@@ -503,7 +503,7 @@ def standoff_discs(
         # a disc that then moved onto it (7 run-steps inside the true stand-off in 50
         # runs of scenario4_goal).
         centres.append(mean[:2] + velocity * p.dt)
-        discs.append((centres[-1], standoff_disc_radius(m, cov, velocity, p.dt)))
+        discs.append((centres[-1], standoff_disc_radius(r, velocity, p.dt)))
         radius = max(radius, r)
     return discs, np.array(centres), radius
 
