@@ -438,6 +438,22 @@ BAD_INPUTS = [
     ("alpha-huge", _set("filter.alpha", 100.0), "filter.alpha", "must be <= 1 "),
     ("components-huge", _set("filter.components", 100000), "filter.components",
      "must be <= 1000"),
+    # Each validated and then ran for more than a minute without finishing a step
+    # (10⁹ sub-steps, 10⁵ grid points) or overflowed in the planner (a 1e300 km floor).
+    ("reward-substeps-huge", _set("reward.substeps", 10**9), "reward.substeps",
+     "must be <= 64"),
+    ("planner-substeps-huge", _set("planner.substeps", 10**9), "planner.substeps",
+     "must be <= 64"),
+    ("grid-points-huge", _set("planner.grid_points", 100000), "planner.grid_points",
+     "must be <= 1024"),
+    ("range-floor-huge", _set("reward.range_floor_km", 1e300), "reward.range_floor_km",
+     "must be <= 30000 (got 1e+300)"),
+    ("keepout-huge", lambda d: d["threats"][0].update(keepout_km=1e300),
+     "threats[0].keepout_km", "must be <= 30000"),
+    ("standoff-huge", _set("mission", {"standoff_km": 1e300}), "mission.standoff_km",
+     "must be <= 30000"),
+    ("cone-huge", _set("planner.cone_km", [0.0, 1e300]), "planner.cone_km[1]",
+     "must be <= 30000"),
     # Found by a review: the stand-off check ran before arrive_by_s was checked and
     # built one array element per step (OverflowError, MemoryError tracebacks).
     ("deadline-huge-standoff",

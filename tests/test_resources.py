@@ -188,6 +188,25 @@ def test_a_tree_or_cloud_that_cannot_fit_names_its_key():
     assert solver_bytes(s.with_overrides({"planner.preset": "paper"}))[0] < PLANNER_BYTES
 
 
+def test_a_huge_horizon_or_sample_count_is_refused_by_its_own_key():
+    # A 10⁵-step exact tree: counting 7**t for every level did not finish in a minute
+    # (10⁵-digit integers); the count now stops far beyond any memory.
+    s = scenario_of(1800.0)
+    huge = s.with_overrides({"planner.horizon_s": 1e6})
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(huge, memory=24 * GiB)
+    assert err.value.key == "planner.horizon_s" and "planner's tree" in err.value.reason
+    # 10⁹ samples of the default 4-step tree: 3 × 10⁹ × 5 × 4 × 8 B = 480 GB of samples
+    # against a 2,801-node tree (1.6 MB); the samples are what does not fit.
+    many = s.with_overrides({"planner.samples": 10**9})
+    nodes = sum(7**t for t in range(5))
+    assert solver_bytes(many) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 10**9 * 5 * 4 * 8,
+                                  "planner.samples")
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(many, memory=24 * GiB)
+    assert err.value.key == "planner.samples" and "planner's samples" in err.value.reason
+
+
 def test_a_resume_counts_only_the_workers_it_will_start(tmp_path, monkeypatch):
     s = scenario_of(30.0)
     run_campaign(s, runs=2, cases=[("fixed", "ckf")], workers=1, out=tmp_path / "c")

@@ -292,7 +292,24 @@ UKF_ALPHA_RANGE = (1e-4, 1.0)
 #: Most GS-CKF range components: 100,000 validated and ran for hours (1,000 take 3 s
 #: for 30 steps; the range-parametrised filters of the literature use tens).
 MAX_COMPONENTS = 1000
+#: Largest distance (km) of a radius, range or floor (keep-out, stand-off, cut-off,
+#: range floors, orbit, lattice cell, cone, goal radius): 30,000 km, beyond the diagonal
+#: of the ±10,000 km map, so that no value the map can use is refused. A range floor of
+#: 1e300 km validated and then overflowed in the planner (exit 1).
+DISTANCE_KM_LIMIT = 3e4
+#: Most quadrature sub-steps (``reward.substeps``, ``planner.substeps``): 10⁹ validated
+#: and then did not finish a step in a minute; 64 cost 1.5 s for 3 steps of scenario 4.
+MAX_SUBSTEPS = 64
+#: Most quantization points (``planner.grid_points``): 4096 (with 8192 samples) took
+#: 6 min for the first 3 steps of scenario 4, 1024 took 20 s (the grids of the
+#: literature have tens to hundreds of points).
+MAX_GRID_POINTS = 1024
 _Coord = _within(-COORD_KM_LIMIT, COORD_KM_LIMIT)
+_Distance = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0,
+                                   le=DISTANCE_KM_LIMIT)]
+_PositiveDistance = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0,
+                                           le=DISTANCE_KM_LIMIT)]
+_Substeps = Annotated[int, Field(strict=True, ge=1, le=MAX_SUBSTEPS)]
 _Speed = _within(-SPEED_KM_S_LIMIT, SPEED_KM_S_LIMIT)
 _Vec2 = Annotated[tuple[_Coord, _Coord], BeforeValidator(_as_pair)]
 _Velocity = Annotated[tuple[_Speed, _Speed], BeforeValidator(_as_pair)]
@@ -497,7 +514,7 @@ class RewardConfig(BaseModel):
 
     epsilon: _NonNegative = 0.001
     """Threat weight ε of the stage reward (23)."""
-    d_lim_km: _Positive = 20.0
+    d_lim_km: _PositiveDistance = 20.0
     """Default cut-off distance d_lim of the threat potential (20)-(22); a threat may set its
     own.
     """
@@ -505,14 +522,14 @@ class RewardConfig(BaseModel):
     """Unit of the bearings and σ inside the information term (19): ``"deg"`` gives the paper's
     magnitudes with ε = 0.001.
     """
-    substeps: _Count = 4
+    substeps: _Substeps = 4
     """Quadrature sub-steps per interval when the flown path is scored (23)."""
     targets: Literal["sum", "worst"] = "sum"
     """How several targets make one criterion (docs/design.rst, "Several targets"):
     ``"sum"``, the weighted sum of (19) over the targets; ``"worst"``, the information of
     the least-known target (the largest weighted position uncertainty). No effect with one
     target."""
-    range_floor_km: _Positive = 1.0
+    range_floor_km: _PositiveDistance = 1.0
     """Floor on the observer-target range inside the information term (km): a bearing
     taken closer counts as one taken at this range. The information (19) is singular
     at r → 0; with a floor of 1 m the accumulated objective was decided by legs that
@@ -577,21 +594,21 @@ class PlannerConfig(BaseModel):
     """Planning period: the MDP plans anew every this many seconds (<= ``horizon_s``, whole
     steps); default ``dt_s``, every step (``preset = "paper"``: 120 s).
     """
-    grid_points: _Count = 32
+    grid_points: Annotated[int, Field(strict=True, ge=1, le=MAX_GRID_POINTS)] = 32
     """Points N of each quantization grid Γ_k."""
     samples: _Count = 2000
     """Monte Carlo samples M that learn the grids and count the transitions (>= ``grid_points``)."""
-    lattice_km: _NonNegative = 0.0
+    lattice_km: _Distance = 0.0
     """Position cell of observer-node merging (0: no merging, the exact tree)."""
     lattice_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=360)] = 1.0
     """Course bin of observer-node merging (0: none)."""
-    substeps: _Count = 2
+    substeps: _Substeps = 2
     """The planner's own quadrature sub-steps of (23) (coarser than ``reward.substeps``)."""
     quantization: Literal["affine", "clvq"] = "affine"
     """How the grids are learnt: ``"affine"`` (the standard-normal optimum, mapped) or
     ``"clvq"`` (CLVQ (7) on the samples).
     """
-    orbit_km: _Positive | None = None
+    orbit_km: _PositiveDistance | None = None
     """Range (km) the ``"closing"`` terminal value orbits at; default the tightest orbit the
     turn rate allows, ``v dt / (2 sin(max_turn / 2))`` (1 km for 1 km legs and ±60°).
     """
@@ -599,10 +616,10 @@ class PlannerConfig(BaseModel):
     """Approach cone of the MDP (degrees; 0: none): within ``cone_km`` of the estimate no leg
     heads within this angle of it.
     """
-    cone_km: Annotated[tuple[_NonNegative, _NonNegative], BeforeValidator(_as_pair)] = (
+    cone_km: Annotated[tuple[_Distance, _Distance], BeforeValidator(_as_pair)] = (
         3.0, 20.0)
     """``[near, far]`` ranges (km) from the estimate between which the approach cone applies."""
-    limit_floor_km: _Positive = 1.0
+    limit_floor_km: _PositiveDistance = 1.0
     """Closest range (km) of any bearing on the planning limit's trajectory."""
     limit_width: Annotated[int, Field(strict=True, ge=0)] = 4
     """Beam width of the planning limit's search (0: no limit is computed)."""
@@ -640,9 +657,9 @@ class ThreatConfig(BaseModel):
 
     position_km: _Vec2
     """Threat position ``[x, y]``."""
-    keepout_km: _NonNegative = 0.0
+    keepout_km: _Distance = 0.0
     """Hard keep-out radius: no leg may enter it (0: none)."""
-    d_lim_km: _Positive | None = None
+    d_lim_km: _PositiveDistance | None = None
     """This threat's cut-off distance d_lim; default: ``reward.d_lim_km``."""
 
 
@@ -670,12 +687,12 @@ class MissionConfig(BaseModel):
     number of steps, and long enough to fly there around the keep-out radii at the
     observer's speed. Default: ``duration_s``. Only with ``goal_km``.
     """
-    goal_radius_km: _Positive | None = None
+    goal_radius_km: _PositiveDistance | None = None
     """Radius (km) of the goal: a step position within it has arrived; at least half a leg
     (``observer.speed_km_s × dt_s / 2``) so that a step can land inside it. Default: one leg
     (``observer.speed_km_s × dt_s``). Only with ``goal_km``.
     """
-    standoff_km: _NonNegative = 0.0
+    standoff_km: _Distance = 0.0
     """Minimum range (km) to the target (0: none); the observer must start farther away.
     The planning limit's closest bearing range (``planner.limit_floor_km``) becomes this.
     """

@@ -59,6 +59,8 @@ __all__ = [
 #: Working arrays of one run of one case, per step (774 B measured, see module notes).
 RUN_BYTES_PER_STEP = 1024
 
+#: Planner nodes beyond which :func:`solver_bytes` stops counting (2⁶⁰: an exabyte).
+_ENOUGH_NODES = 2**60
 #: The planner's trees, grids and samples (22 MiB measured with the default planner).
 PLANNER_BYTES = 64 * 2**20
 
@@ -101,10 +103,16 @@ def solver_bytes(scenario: Scenario) -> tuple[int, str]:
             cells = math.pi * (t * leg / p.lattice_km + 1.0) ** 2
             level = min(level, math.ceil(cells) * bins)
         nodes += level
-    planner = nodes * (2 * N * 8 + A * 8 + 3 * 8) + 3 * p.samples * (H + 1) * n * 8
+        if nodes > _ENOUGH_NODES:
+            # Far beyond any memory: stop counting (A**t of a 10⁵-step exact tree is a
+            # 10⁵-digit integer, and the loop did not finish in a minute).
+            break
+    tree = nodes * (2 * N * 8 + A * 8 + 3 * 8)
+    samples = 3 * p.samples * (H + 1) * n * 8
     particles = 6 * f.particles * n * 8
-    return (planner, "planner.horizon_s") if planner >= particles else (
-        particles, "filter.particles")
+    if tree + samples < particles:
+        return particles, "filter.particles"
+    return tree + samples, "planner.horizon_s" if tree >= samples else "planner.samples"
 
 
 @dataclass(frozen=True)
@@ -239,8 +247,9 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
     Raises
     ------
     CampaignError
-        ``key = "duration_s"``, or ``"planner.horizon_s"`` / ``"filter.particles"`` when
-        the planner's tree or the particle cloud is what does not fit
+        ``key = "duration_s"``, or ``"planner.horizon_s"`` / ``"planner.samples"`` /
+        ``"filter.particles"`` when the planner's tree, its samples or the particle
+        cloud is what does not fit
         (:func:`solver_bytes`).
     """
     need = estimate_footprint(scenario, 1, 1).run_memory
@@ -248,8 +257,9 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
     solver, key = solver_bytes(scenario)
     if need > have and solver > PLANNER_BYTES and BASE_PROCESS_BYTES + solver > have // 2:
         # The planner's tree or the particle cloud, not the steps, is what does not fit.
-        what = ("the planner's tree and samples" if key == "planner.horizon_s"
-                else "the particle filter's cloud")
+        what = {"planner.horizon_s": "the planner's tree and samples",
+                "planner.samples": "the planner's samples and tree"}.get(
+                    key, "the particle filter's cloud")
         raise CampaignError(
             key,
             f"one run needs about {_size(need)} of memory ({what}: about {_size(solver)}), "
