@@ -125,6 +125,10 @@ def _goal_in_standoff(tmp_path: Path) -> Path:
          "--workers: not used with --scheduler"),
         # Path("") is the current directory: the campaign was written there.
         (lambda t, g: ["reproduce", "--out", ""], "--out: must name a directory"),
+        # The same for report: a blank RESULTS_DIR rewrote the report of the current
+        # directory's campaign.
+        (lambda t, g: ["report", ""], "RESULTS_DIR: must name a directory (got '')"),
+        (lambda t, g: ["report", " "], "RESULTS_DIR: must name a directory (got ' ')"),
         (lambda t, g: ["run", g, "--colour"], "unrecognized arguments: --colour"),
         (lambda t, g: [], "the following arguments are required: COMMAND"),
     ],

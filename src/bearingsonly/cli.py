@@ -315,6 +315,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from bearingsonly.report import CampaignDirError, write_report
 
+    if not args.results_dir.strip():
+        # Path("") is the current directory: a blank name rewrote a campaign there.
+        return _fail(f"RESULTS_DIR: must name a directory (got {args.results_dir!r})")
     d = Path(args.results_dir)
     try:
         path = write_report(d)
