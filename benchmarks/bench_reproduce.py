@@ -144,8 +144,12 @@ def _cost_section(runs: int) -> str:
         "remove at most the second part. The measured levers that would close more of the "
         "gap change the planner (40 paired runs): re-planning every 2 steps halves the "
         "MDP's cost but lowered its objective 1.8 % on scenario 4 and 0.5 % on scenario 1; "
-        "1,000 quantization samples instead of 2,000 lowered it 0.3 % on scenario 1. "
-        "Neither is taken, since the objective is what the MDP is held to.",
+        "1,000 quantization samples instead of 2,000 lowered it 0.3 % on scenario 1; a "
+        "3-step tree instead of 4 (100 paired runs, 2026-12-22) costs 0.62 × the time of "
+        "an MDP run of scenario 4 (side by side) but lowered the objective median 1.0 % "
+        "on scenario 1 (below greedy's), 2.2 % on scenario 3, 2.7 % on scenario 4 and "
+        "2.2 % on scenario 4b (0.0 % on scenario 2). None is taken, since the objective "
+        "is what the MDP is held to.",
         "",
     ])
 
