@@ -59,7 +59,8 @@ __all__ = [
 #: Working arrays of one run of one case, per step (774 B measured, see module notes).
 RUN_BYTES_PER_STEP = 1024
 
-#: Planner nodes beyond which :func:`solver_bytes` stops counting (2⁶⁰: an exabyte).
+#: Planner nodes beyond which :func:`solver_bytes` stops counting (2⁶⁰ ≈ 10¹⁸ nodes of
+#: hundreds of bytes each: far beyond any memory).
 _ENOUGH_NODES = 2**60
 #: The planner's trees, grids and samples (22 MiB measured with the default planner).
 PLANNER_BYTES = 64 * 2**20
