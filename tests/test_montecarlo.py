@@ -8,6 +8,7 @@ Bit-for-bit comparisons leave out the wall-clock planning times only
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -16,6 +17,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import netCDF4
@@ -172,6 +174,16 @@ def test_two_local_workers_give_identical_results(scenario, serial, tmp_path):
     _assert_same_results(serial.out, pool.out)
 
 
+def _temporary_page_faults() -> int:
+    """Minor page faults of 200 temporaries of 1 MiB in this process."""
+    import resource
+
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(200):
+        np.ones(2**17).sum()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+
+
 @pytest.mark.slow
 def test_dask_local_cluster_gives_identical_results(scenario, serial, tmp_path):
     distributed = pytest.importorskip("distributed")
@@ -195,6 +207,16 @@ def test_dask_local_cluster_gives_identical_results(scenario, serial, tmp_path):
             if done >= 1 and not killed:
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
+                # Hold the campaign's submissions until the nanny's replacement has
+                # joined, so that it surely flies some of the remaining runs.
+                with distributed.Client(cluster) as client:
+                    deadline = time.monotonic() + 60
+                    while time.monotonic() < deadline:
+                        with contextlib.suppress(Exception):
+                            pids = set(client.run(os.getpid).values())
+                            if len(pids) == 2 and pid not in pids:
+                                break
+                        time.sleep(0.2)
 
         runs = 20
         res = run_campaign(
@@ -204,6 +226,11 @@ def test_dask_local_cluster_gives_identical_results(scenario, serial, tmp_path):
         assert killed == [pid]
         with distributed.Client(cluster) as client:
             assert pid not in client.run(os.getpid).values()  # that worker is gone
+            # Its replacement joined during the campaign and ran some of its runs: its
+            # heap is set too (once per campaign, it kept distributed's threshold and
+            # mapped every 1 MiB temporary afresh, 256 page faults each).
+            faults = client.run(_temporary_page_faults)
+        assert len(faults) == 2 and all(f < 200 * 256 // 20 for f in faults.values()), faults
     ref = run_campaign(scenario, runs=runs, seed=11, cases=CASES, workers=1, out=tmp_path / "r")
     assert res.computed == runs
     _assert_same_results(ref.out, res.out)

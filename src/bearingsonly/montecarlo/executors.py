@@ -28,8 +28,8 @@ from bearingsonly.montecarlo.errors import CampaignError, RunError
 from bearingsonly.montecarlo.runs import run_one
 
 __all__ = [
-    "MAX_POOL_FAILURES", "check_address", "connect", "dask", "glibc_heap", "new_pool", "pool",
-    "serial",
+    "MAX_POOL_FAILURES", "check_address", "connect", "dask", "dask_run", "glibc_heap",
+    "new_pool", "pool", "serial",
 ]
 
 #: Pool breaks (dead worker processes) in a row, without a finished run, before giving up.
@@ -225,7 +225,7 @@ def glibc_heap() -> bool:
     switches off glibc's dynamic mmap threshold: every temporary array above 128 KiB is
     then mapped and unmapped, page faults included, and a scenario-4 run's planning took
     1.7× as long on a ``LocalCluster`` worker as in the local pool (1.32 against 0.78 s).
-    Run on the workers at the start of a Dask campaign; the pool's workers need nothing.
+    Run by every Dask task (:func:`dask_run`); the pool's workers need nothing.
 
     Returns
     -------
@@ -241,13 +241,25 @@ def glibc_heap() -> bool:
         mallopt(_M_TRIM_THRESHOLD, 2 * _MMAP_THRESHOLD_MAX))
 
 
+def dask_run(
+    scenario: Scenario, cases: Sequence[tuple[str, str]], seed: int, run: int
+) -> dict[str, NDArray[Any]]:
+    """:func:`~bearingsonly.montecarlo.runs.run_one` as a Dask task: :func:`glibc_heap` first.
+
+    In every task, not once per campaign: a worker that joins during the campaign (one
+    the nanny restarts after a crash or a memory limit, one the cluster adds) would
+    otherwise keep distributed's heap settings. ``mallopt`` costs microseconds against
+    a run's seconds, and it changes how memory is obtained, not a single value.
+    """
+    glibc_heap()
+    return run_one(scenario, cases, seed, run)
+
+
 def dask(
     task: Task, todo: Sequence[int], client: Any
 ) -> Iterator[tuple[int, dict[str, NDArray[Any]]]]:
     from distributed import as_completed
 
-    # Workers that join later keep distributed's heap settings: slower, not different.
-    client.run(glibc_heap)
     threads = sum(client.nthreads().values())
     window = max(2 * threads, 2)
     token = uuid.uuid4().hex[:12]
@@ -257,7 +269,7 @@ def dask(
     def submit(r: int) -> Any:
         # One key per run and campaign: readable on the dashboard, never shared with
         # another campaign's task. A lost worker's task is re-run by the scheduler.
-        fut = client.submit(run_one, *task, r, key=f"bearingsonly-run-{r:06d}-{token}")
+        fut = client.submit(dask_run, *task, r, key=f"bearingsonly-run-{r:06d}-{token}")
         live[fut.key] = (r, fut)
         return fut
 
