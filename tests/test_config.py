@@ -454,6 +454,17 @@ BAD_INPUTS = [
      "must be <= 30000"),
     ("cone-huge", _set("planner.cone_km", [0.0, 1e300]), "planner.cone_km[1]",
      "must be <= 30000"),
+    # Found by a review of those bounds: each validated and then hung (a 1e12 s horizon
+    # in the memory check, a 10⁵-wide limit beam), ran out of memory (a 10⁹-wide beam:
+    # 224 GiB) or gave NaN (q = 1e306).
+    ("horizon-huge", _set("planner.horizon_s", 1e12), "planner.horizon_s",
+     "must be at most 1000 steps of dt_s = 10 s"),
+    ("limit-width-huge", _set("planner.limit_width", 10**9), "planner.limit_width",
+     "must be <= 1000"),
+    ("range-min-huge", _set("filter.range_min_km", 1e300), "filter.range_min_km",
+     "must be <= 30000"),
+    ("q-huge", _set("target.q_km2_s3", 1e306), "target.q_km2_s3", "must be <= 1 "),
+    ("filter-q-huge", _set("filter.q_km2_s3", 1e306), "filter.q_km2_s3", "must be <= 1 "),
     # Found by a review: the stand-off check ran before arrive_by_s was checked and
     # built one array element per step (OverflowError, MemoryError tracebacks).
     ("deadline-huge-standoff",

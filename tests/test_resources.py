@@ -174,8 +174,8 @@ def test_a_tree_or_cloud_that_cannot_fit_names_its_key():
     assert solver_bytes(s)[0] < PLANNER_BYTES  # the default planner: the allowance holds
     tree = s.with_overrides({"planner.horizon_s": 120.0, "planner.replan_every_s": 120.0})
     nodes = sum(7**t for t in range(13))
-    assert solver_bytes(tree) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 2000 * 13 * 4 * 8,
-                                  "planner.horizon_s")
+    assert solver_bytes(tree) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 2000 * 13 * 4 * 8
+                                  + 2 * 12 * 32 * 32 * 8, "planner.horizon_s")
     with pytest.raises(CampaignError) as err:
         check_run_fits(tree, memory=24 * GiB)
     assert err.value.key == "planner.horizon_s" and "planner's tree" in err.value.reason
@@ -189,22 +189,53 @@ def test_a_tree_or_cloud_that_cannot_fit_names_its_key():
 
 
 def test_a_huge_horizon_or_sample_count_is_refused_by_its_own_key():
-    # A 10⁵-step exact tree: counting 7**t for every level did not finish in a minute
-    # (10⁵-digit integers); the count now stops far beyond any memory.
+    # A 1000-step exact tree (the longest horizon allowed): counting 7**t for every
+    # level made integers of hundreds of digits (a 10⁵-step one did not finish in a
+    # minute); the count now stops far beyond any memory.
     s = scenario_of(1800.0)
-    huge = s.with_overrides({"planner.horizon_s": 1e6})
+    huge = s.with_overrides({"planner.horizon_s": 10_000.0})
     with pytest.raises(CampaignError) as err:
         check_run_fits(huge, memory=24 * GiB)
     assert err.value.key == "planner.horizon_s" and "planner's tree" in err.value.reason
+    # The same horizon on the paper's merging lattice: at most ~π (t / 0.75)² cells × 18
+    # courses per level, never past the cap; counted level by level, still refused.
+    merged = s.with_overrides({"planner.preset": "paper", "planner.horizon_s": 10_000.0})
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(merged, memory=24 * GiB)
+    assert err.value.key == "planner.horizon_s"
+    # A 1e-300 km cell: the cell count overflows to inf (an OverflowError traceback);
+    # the exact tree's count, which it cannot exceed, holds. A course bin of 0 (none)
+    # divided by zero.
+    tiny = s.with_overrides({"planner.lattice_km": 1e-300, "planner.lattice_deg": 0.0})
+    assert solver_bytes(tiny) == solver_bytes(s)
     # 10⁹ samples of the default 4-step tree: 3 × 10⁹ × 5 × 4 × 8 B = 480 GB of samples
-    # against a 2,801-node tree (1.6 MB); the samples are what does not fit.
+    # against a 2,801-node tree (1.6 MB) and a 4-step chain (64 KiB); the samples are
+    # what does not fit.
     many = s.with_overrides({"planner.samples": 10**9})
     nodes = sum(7**t for t in range(5))
-    assert solver_bytes(many) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 10**9 * 5 * 4 * 8,
-                                  "planner.samples")
+    assert solver_bytes(many) == (nodes * (2 * 32 * 8 + 7 * 8 + 24) + 3 * 10**9 * 5 * 4 * 8
+                                  + 2 * 4 * 32 * 32 * 8, "planner.samples")
     with pytest.raises(CampaignError) as err:
         check_run_fits(many, memory=24 * GiB)
     assert err.value.key == "planner.samples" and "planner's samples" in err.value.reason
+
+
+def test_the_quantization_chain_is_counted():
+    # 1024 grid points (the most allowed) on a 1000-step tree merged on a 30,000 km
+    # lattice: the (H, N, N) transitions and joint counts are 2 × 1000 × 1024² × 8 B =
+    # 16.8 GB, the tree (at most 4 cells × 18 courses a level, 71,913 nodes of
+    # 16.5 KB) 1.2 GB, the samples 0.2 GB. Without the chain it was counted at 1.4 GB
+    # and passed a 16 GiB machine.
+    s = scenario_of(1800.0).with_overrides({
+        "dt_s": 1.0, "duration_s": 1500.0, "observer.speed_km_s": 0.01,
+        "planner.grid_points": 1024, "planner.lattice_km": 30000.0,
+        "planner.horizon_s": 1000.0, "planner.replan_every_s": 1000.0})
+    need, key = solver_bytes(s)
+    assert key == "planner.grid_points"
+    assert need > 2 * 1000 * 1024**2 * 8
+    with pytest.raises(CampaignError) as err:
+        check_run_fits(s, memory=16 * GiB)
+    assert err.value.key == "planner.grid_points" and "chain" in err.value.reason
 
 
 def test_a_resume_counts_only_the_workers_it_will_start(tmp_path, monkeypatch):

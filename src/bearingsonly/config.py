@@ -304,6 +304,19 @@ MAX_SUBSTEPS = 64
 #: 6 min for the first 3 steps of scenario 4, 1024 took 20 s (the grids of the
 #: literature have tens to hundreds of points).
 MAX_GRID_POINTS = 1024
+#: Longest planning horizon (steps of ``dt_s``): a thousand times the default's 4 and
+#: 83 times the paper's 12; ``horizon_s = 1e12`` validated and then the memory check
+#: counted its levels for longer than a minute.
+MAX_HORIZON_STEPS = 1000
+#: Widest beam of the planning limit: 1,000 takes 2.6 s for 3 steps of a short
+#: scenario; 100,000 did not finish them in a minute and 10⁹ failed allocating 224 GiB.
+MAX_LIMIT_WIDTH = 1000
+#: Largest process-noise intensity q (km²/s³), of the target and of the filter: at 1
+#: the velocity of a 30-min run wanders by 42 km/s and every strategy and filter still
+#: ended finite; 1e306 validated and then gave a NaN covariance (exit 1).
+Q_LIMIT_KM2_S3 = 1.0
+_Intensity = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0,
+                                    le=Q_LIMIT_KM2_S3)]
 _Coord = _within(-COORD_KM_LIMIT, COORD_KM_LIMIT)
 _Distance = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0,
                                    le=DISTANCE_KM_LIMIT)]
@@ -342,7 +355,7 @@ class TargetConfig(BaseModel):
     """True initial target position ``[x, y]``."""
     velocity_km_s: _Velocity = (0.0, 0.0)
     """True initial target velocity ``[vx, vy]``; moving targets only."""
-    q_km2_s3: _NonNegative = 1e-11
+    q_km2_s3: _Intensity = 1e-11
     """Process-noise intensity q of the true motion (1); moving targets only. See the design
     decisions, "The value of q".
     """
@@ -451,13 +464,13 @@ class FilterConfig(BaseModel):
     velocity_std_km_s: _within(*VELOCITY_STD_KM_S_RANGE) = 0.01
     """Prior velocity standard deviation of P0; moving targets only. Between 10⁻⁶ and
     1 km/s (a numerical range, as ``position_std_km``)."""
-    q_km2_s3: _NonNegative | None = None
+    q_km2_s3: _Intensity | None = None
     """The filter's own q (a mismatch study); default: ``target.q_km2_s3``. Moving targets only."""
     init: Literal["gaussian", "bearing_range"] = "gaussian"
     """Initial estimate: ``"gaussian"`` draws x̂0 ~ N(x0, P0); ``"bearing_range"`` places it
     along the first bearing at a range drawn from N(r0, σ_r²).
     """
-    range_min_km: _NonNegative = 0.0
+    range_min_km: _Distance = 0.0
     """With ``init = "bearing_range"``: a range draw at or below this is drawn again, from
     the run's own stream (the literature's rejection of near-zero prior ranges; 0 = only
     the non-positive draws).
@@ -621,7 +634,7 @@ class PlannerConfig(BaseModel):
     """``[near, far]`` ranges (km) from the estimate between which the approach cone applies."""
     limit_floor_km: _PositiveDistance = 1.0
     """Closest range (km) of any bearing on the planning limit's trajectory."""
-    limit_width: Annotated[int, Field(strict=True, ge=0)] = 4
+    limit_width: Annotated[int, Field(strict=True, ge=0, le=MAX_LIMIT_WIDTH)] = 4
     """Beam width of the planning limit's search (0: no limit is computed)."""
 
     @model_validator(mode="before")
@@ -796,6 +809,12 @@ class Scenario(BaseModel):
         dt = self.dt_s
         _whole_steps("duration_s", self.duration_s, dt)
         _whole_steps("planner.horizon_s", self.planner.horizon_s, dt)
+        if self.planner.horizon_s > MAX_HORIZON_STEPS * dt * (1 + _STEP_RTOL):
+            raise _Problem(
+                "planner.horizon_s",
+                f"must be at most {MAX_HORIZON_STEPS} steps of dt_s = {dt:g} s "
+                f"(<= {MAX_HORIZON_STEPS * dt:g}; got {self.planner.horizon_s:g})",
+            )
         _whole_steps("planner.replan_every_s", self.planner.replan_every_s, dt)
         if self.planner.replan_every_s > self.planner.horizon_s * (1 + _STEP_RTOL):
             raise _Problem(

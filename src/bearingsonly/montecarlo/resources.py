@@ -77,14 +77,15 @@ def starting_workers(workers: int, runs: int, existing_runs: int = 0) -> int:
 
 def solver_bytes(scenario: Scenario) -> tuple[int, str]:
     """Working memory (bytes) of one run's planner and filter beyond the fixed allowance,
-    and the key that sizes it.
+    and the key that sizes it (the largest of the tree, the samples and the chain).
 
     The MDP's tree holds, per node, its values over the ``grid_points`` cells (the
     value and the expected value, float64), its children and position: an exact tree
     (``lattice_km = 0``) has ``Σ_t A^t`` nodes, a merged one at most the lattice cells
     the horizon reaches times the distinct courses, per level (about twice the 35,158
-    nodes of the paper's 12-step tree on a 0.75 km lattice); its quantization holds
-    ``samples`` trajectories of ``H + 1`` states (three arrays). The particle filter
+    nodes of the paper's 12-step tree on a 0.75 km lattice); each target's quantization
+    holds ``samples`` trajectories of ``H + 1`` states (three arrays) and its chain, the
+    ``(H, N, N)`` transitions and the joint counts that build them. The particle filter
     holds ``particles × n`` float64 in about six arrays (the cloud, its propagation,
     its resampling, weights). Counted whatever the strategies and filter, so that no
     case of the scenario can run out of memory unannounced.
@@ -96,24 +97,36 @@ def solver_bytes(scenario: Scenario) -> tuple[int, str]:
     # Distinct courses: multiples of the action spacing (or the lattice's bins).
     acts = np.sort(scenario.actions_rad())
     spacing = float(np.min(np.diff(acts))) if A > 1 else 2.0 * np.pi
-    bins = min(math.ceil(2.0 * np.pi / spacing - 1e-9), math.ceil(360.0 / p.lattice_deg))
-    nodes = 0
+    bins = math.ceil(2.0 * np.pi / spacing - 1e-9)
+    if p.lattice_deg > 0:
+        bins = min(bins, math.ceil(360.0 / p.lattice_deg))
+    nodes, level = 0, 1
     for t in range(H + 1):
-        level = A**t
+        # The exact tree's A**t, capped as it grows: an uncapped power of a long
+        # horizon is an integer of thousands of digits.
+        level = 1 if t == 0 else min(level * A, _ENOUGH_NODES)
+        count = level
         if p.lattice_km > 0:
-            cells = math.pi * (t * leg / p.lattice_km + 1.0) ** 2
-            level = min(level, math.ceil(cells) * bins)
-        nodes += level
+            radius = t * leg / p.lattice_km + 1.0
+            cells = math.pi * radius * radius  # float: inf for a 1e-300 km cell
+            if cells < count:
+                count = min(count, math.ceil(cells) * bins)
+        nodes += count
         if nodes > _ENOUGH_NODES:
-            # Far beyond any memory: stop counting (A**t of a 10⁵-step exact tree is a
-            # 10⁵-digit integer, and the loop did not finish in a minute).
-            break
+            break  # far beyond any memory: stop counting
     tree = nodes * (2 * N * 8 + A * 8 + 3 * 8)
-    samples = 3 * p.samples * (H + 1) * n * 8
+    # Per target: its samples (three arrays of M trajectories of H + 1 states) and its
+    # chain (the transitions and the joint counts that build them, (H, N, N) each).
+    targets = len(scenario.target_list)
+    samples = targets * 3 * p.samples * (H + 1) * n * 8
+    chain = targets * 2 * H * N * N * 8
     particles = 6 * f.particles * n * 8
-    if tree + samples < particles:
+    if tree + samples + chain < particles:
         return particles, "filter.particles"
-    return tree + samples, "planner.horizon_s" if tree >= samples else "planner.samples"
+    if samples >= max(tree, chain):
+        return tree + samples + chain, "planner.samples"
+    key = "planner.grid_points" if chain > tree else "planner.horizon_s"
+    return tree + samples + chain, key
 
 
 @dataclass(frozen=True)
@@ -249,8 +262,8 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
     ------
     CampaignError
         ``key = "duration_s"``, or ``"planner.horizon_s"`` / ``"planner.samples"`` /
-        ``"filter.particles"`` when the planner's tree, its samples or the particle
-        cloud is what does not fit
+        ``"planner.grid_points"`` / ``"filter.particles"`` when the planner's tree, its
+        samples, its chain or the particle cloud is what does not fit
         (:func:`solver_bytes`).
     """
     need = estimate_footprint(scenario, 1, 1).run_memory
@@ -258,8 +271,9 @@ def check_run_fits(scenario: Scenario, memory: int | None = None) -> None:
     solver, key = solver_bytes(scenario)
     if need > have and solver > PLANNER_BYTES and BASE_PROCESS_BYTES + solver > have // 2:
         # The planner's tree or the particle cloud, not the steps, is what does not fit.
-        what = {"planner.horizon_s": "the planner's tree and samples",
-                "planner.samples": "the planner's samples and tree"}.get(
+        what = {"planner.horizon_s": "the planner's tree, samples and chain",
+                "planner.samples": "the planner's samples, tree and chain",
+                "planner.grid_points": "the planner's chain, tree and samples"}.get(
                     key, "the particle filter's cloud")
         raise CampaignError(
             key,
