@@ -325,6 +325,23 @@ def test_sigterm_stops_the_workers_and_keeps_finished_runs(tmp_path, toml):
     assert not (out / "results.nc").exists()
 
 
+@pytest.mark.parametrize(("stop", "word", "status"), [
+    (KeyboardInterrupt, "interrupted", 130),
+    (cli._Terminated, "terminated", 128 + signal.SIGTERM),
+])
+def test_a_stop_before_the_campaign_prints_one_line(capsys, tmp_path, toml, monkeypatch,
+                                                    stop, word, status):
+    # Found by a review: Ctrl-C or SIGTERM during the resource check (before the
+    # campaign's own handler) printed a traceback.
+    def stopped(*args, **kwargs):
+        raise stop
+
+    monkeypatch.setattr(cli, "check_resources", stopped)
+    code, stdout, stderr = _run(capsys, "run", toml, "--runs", "2", "--out", tmp_path / "o")
+    assert (code, stdout, stderr) == (status, "", f"bearingsonly: error: {word}\n")
+    assert not (tmp_path / "o").exists()
+
+
 def test_sigkill_of_the_command_line_takes_its_workers_with_it(tmp_path, toml):
     # SIGKILL leaves the command line no chance to stop its workers, which are the
     # forkserver's children; they must notice and end (they finished their run and then

@@ -435,6 +435,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return handler(args)
     except _UsageError as exc:
         return _fail(str(exc))
+    except KeyboardInterrupt as exc:
+        # Ctrl-C or SIGTERM outside a campaign (loading, the checks, a report): nothing
+        # is half-written (every file is written atomically), so one line, no traceback.
+        _fail(_stop_word(exc))
+        return _stop_status(exc)
     except BrokenPipeError:
         return _closed_stdout()
 
