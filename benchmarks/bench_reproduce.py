@@ -148,8 +148,10 @@ def _cost_section(runs: int) -> str:
         "3-step tree instead of 4 (100 paired runs, 2026-12-22) costs 0.62 × the time of "
         "an MDP run of scenario 4 (side by side) but lowered the objective median 1.0 % "
         "on scenario 1 (below greedy's), 2.2 % on scenario 3, 2.7 % on scenario 4 and "
-        "2.2 % on scenario 4b (0.0 % on scenario 2). None is taken, since the objective "
-        "is what the MDP is held to.",
+        "2.2 % on scenario 4b (0.0 % on scenario 2); re-planning every 3 steps beyond "
+        "60 km of the estimate costs 0.73 × the time on scenario 4 at −0.1 % of its "
+        "objective but stranded every run of scenario 6 in its wall of threats "
+        "(docs/design.rst). None is taken, since the objective is what the MDP is held to.",
         "",
     ])
 
