@@ -100,11 +100,15 @@ def _int(option: str, text: str | None, minimum: int) -> int | None:
     return value
 
 
+def _directory(option: str, text: str) -> Path:
+    # Path("") is the current directory: a blank name would write (or rewrite) there.
+    if not text.strip():
+        raise _UsageError(f"{option}: must name a directory (got {text!r})")
+    return Path(text)
+
+
 def _out(text: str | None) -> Path | None:
-    # Path("") is the current directory: a blank --out would write the campaign there.
-    if text is not None and not text.strip():
-        raise _UsageError(f"--out: must name a directory (got {text!r})")
-    return None if text is None else Path(text)
+    return None if text is None else _directory("--out", text)
 
 
 def _names(option: str, text: str, registry: Mapping[str, Any], what: str) -> list[str]:
@@ -315,10 +319,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from bearingsonly.report import CampaignDirError, write_report
 
-    if not args.results_dir.strip():
-        # Path("") is the current directory: a blank name rewrote a campaign there.
-        return _fail(f"RESULTS_DIR: must name a directory (got {args.results_dir!r})")
-    d = Path(args.results_dir)
+    d = _directory("RESULTS_DIR", args.results_dir)
     try:
         path = write_report(d)
     except CampaignDirError as exc:

@@ -278,6 +278,14 @@ def _within(lo: float, hi: float) -> Any:
     return Annotated[float, Field(strict=True, allow_inf_nan=False, ge=lo, le=hi)]
 
 
+def _positive_up_to(hi: float) -> Any:
+    return Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=hi)]
+
+
+def _int_within(lo: int, hi: int) -> Any:
+    return Annotated[int, Field(strict=True, ge=lo, le=hi)]
+
+
 #: Largest ``[observer] actions``: one turn per degree of ±180°.
 MAX_ACTIONS = 361
 #: Largest coordinate of a position (km): the model's plane is a local flat map, and
@@ -315,14 +323,11 @@ MAX_LIMIT_WIDTH = 1000
 #: the velocity of a 30-min run wanders by 42 km/s and every strategy and filter still
 #: ended finite; 1e306 validated and then gave a NaN covariance (exit 1).
 Q_LIMIT_KM2_S3 = 1.0
-_Intensity = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0,
-                                    le=Q_LIMIT_KM2_S3)]
+_Intensity = _within(0.0, Q_LIMIT_KM2_S3)
 _Coord = _within(-COORD_KM_LIMIT, COORD_KM_LIMIT)
-_Distance = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0,
-                                   le=DISTANCE_KM_LIMIT)]
-_PositiveDistance = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0,
-                                           le=DISTANCE_KM_LIMIT)]
-_Substeps = Annotated[int, Field(strict=True, ge=1, le=MAX_SUBSTEPS)]
+_Distance = _within(0.0, DISTANCE_KM_LIMIT)
+_PositiveDistance = _positive_up_to(DISTANCE_KM_LIMIT)
+_Substeps = _int_within(1, MAX_SUBSTEPS)
 _Speed = _within(-SPEED_KM_S_LIMIT, SPEED_KM_S_LIMIT)
 _Vec2 = Annotated[tuple[_Coord, _Coord], BeforeValidator(_as_pair)]
 _Velocity = Annotated[tuple[_Speed, _Speed], BeforeValidator(_as_pair)]
@@ -398,9 +403,7 @@ class ObserverConfig(BaseModel):
 
     position_km: _Vec2
     """Initial observer position ``[x, y]``."""
-    speed_km_s: Annotated[
-        float, Field(strict=True, allow_inf_nan=False, gt=0, le=SPEED_KM_S_LIMIT)
-    ] = 0.1
+    speed_km_s: _positive_up_to(SPEED_KM_S_LIMIT) = 0.1
     """Constant observer speed v of (27)."""
     course_deg: _Finite = 45.0
     """Initial course, counter-clockwise from east (27)."""
@@ -481,7 +484,7 @@ class FilterConfig(BaseModel):
     """UKF: β (2 is optimal for a Gaussian prior)."""
     kappa: _Finite = 1.0
     """UKF: κ, > −n (the state size)."""
-    components: Annotated[int, Field(strict=True, ge=1, le=MAX_COMPONENTS)] = 8
+    components: _int_within(1, MAX_COMPONENTS) = 8
     """GS-CKF: number of range components (1 = the CKF)."""
     prune_weight: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, lt=1)] = 1e-4
     """GS-CKF: components lighter than this are removed."""
@@ -607,7 +610,7 @@ class PlannerConfig(BaseModel):
     """Planning period: the MDP plans anew every this many seconds (<= ``horizon_s``, whole
     steps); default ``dt_s``, every step (``preset = "paper"``: 120 s).
     """
-    grid_points: Annotated[int, Field(strict=True, ge=1, le=MAX_GRID_POINTS)] = 32
+    grid_points: _int_within(1, MAX_GRID_POINTS) = 32
     """Points N of each quantization grid Γ_k."""
     samples: _Count = 2000
     """Monte Carlo samples M that learn the grids and count the transitions (>= ``grid_points``)."""
@@ -634,7 +637,7 @@ class PlannerConfig(BaseModel):
     """``[near, far]`` ranges (km) from the estimate between which the approach cone applies."""
     limit_floor_km: _PositiveDistance = 1.0
     """Closest range (km) of any bearing on the planning limit's trajectory."""
-    limit_width: Annotated[int, Field(strict=True, ge=0, le=MAX_LIMIT_WIDTH)] = 4
+    limit_width: _int_within(0, MAX_LIMIT_WIDTH) = 4
     """Beam width of the planning limit's search (0: no limit is computed)."""
 
     @model_validator(mode="before")
