@@ -304,3 +304,26 @@ def test_bad_input_raises_naming_the_problem(name):
     nan_mean[0, 0] = np.nan
     with pytest.raises(ValueError, match="state mean contains NaN"):
         f.update(nan_mean, cov, z, obs)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_bad_input_of_one_run_raises_as_in_a_batch(name):
+    # One run's update (1-D mean, scalar bearing) takes a scalar path of the same
+    # checks: the same errors, and the same 1 mm threshold as the batch's (a range
+    # of 0.9 mm is refused, 1.1 mm is not, in both forms).
+    f = make_filter(name, ConstantVelocity(DT, 1e-9), BearingSensor(SIGMA))
+    mean, cov = np.array([30.0, 40.0, 0.0, 0.0]), np.diag([1.0, 1.0, 1e-4, 1e-4])
+    obs, z = np.zeros(2), 0.9
+    for bad_z in (np.nan, np.inf, np.float64(-np.inf)):
+        with pytest.raises(ValueError, match="bearing z contains NaN or inf"):
+            f.update(mean, cov, bad_z, obs)
+    nan_mean = mean.copy()
+    nan_mean[3] = np.nan
+    with pytest.raises(ValueError, match="state mean contains NaN"):
+        f.update(nan_mean, cov, z, obs)
+    for forms in ((mean, cov, z), (mean[None], cov[None], np.array([z]))):
+        m, c, zz = forms
+        with pytest.raises(ValueError, match="observer is on top of the target estimate"):
+            f.update(m, c, zz, np.array([30.0, 40.0 + 0.9e-6]))
+        out_mean, _ = f.update(m, c, zz, np.array([30.0, 40.0 + 1.1e-6]))
+        assert np.all(np.isfinite(out_mean))

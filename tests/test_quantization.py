@@ -9,6 +9,7 @@ from scipy import stats
 from bearingsonly.models import ConstantVelocity, StaticTarget
 from bearingsonly.quantization import (
     QUANTIZERS,
+    _nearest,
     clvq,
     gaussian_moments,
     quantize_process,
@@ -202,6 +203,33 @@ def test_project_matches_brute_force_mahalanobis() -> None:
         d2 = np.einsum("...i,ij,...j->...", diff, np.linalg.inv(covs[k]), diff)
         np.testing.assert_array_equal(q.project(k, x), np.argmin(d2, axis=-1))
         assert q.project(k, x[0, 0]).shape == ()
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("shared", [True, False])
+def test_nearest_has_the_bits_of_the_array_form(d: int, shared: bool) -> None:
+    # The compiled nearest-point search (written out for d = 4 and 2) against its
+    # definition in numpy: the score -|g|²/2 + z·g summed coordinate by coordinate,
+    # first index of the maximum, squared distance from the difference. Labels and
+    # distances equal bit for bit, on one grid shared by the batch and on one each.
+    rng = np.random.default_rng(90 + d)
+    z = 2.0 * rng.standard_normal((3, 500, d))
+    grids = rng.standard_normal((1 if shared else 3, 32, d))
+    labels, d2 = _nearest(z, grids[0] if shared else grids)
+    half = np.zeros(grids.shape[:2])
+    for e in range(d):
+        half += 0.5 * grids[..., e] * grids[..., e]
+    score = -half[:, None, :] + 0.0 * z[..., :1]
+    for e in range(d):
+        score = score + z[..., e, None] * grids[:, None, :, e]
+    expected = np.argmax(score, axis=-1)
+    np.testing.assert_array_equal(labels, expected)
+    nearest = np.take_along_axis(np.broadcast_to(grids, (3, 32, d)), expected[..., None], 1)
+    diff = z - nearest
+    acc = np.zeros(z.shape[:2])
+    for e in range(d):
+        acc += diff[..., e] * diff[..., e]
+    np.testing.assert_array_equal(d2, acc)
 
 
 @pytest.mark.parametrize("method", QUANTIZERS)

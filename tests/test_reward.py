@@ -27,7 +27,7 @@ from bearingsonly.reward import (
     terminal_reward,
 )
 from bearingsonly.rewards import information as reward_module
-from bearingsonly.rewards.information import leg_threat_cost
+from bearingsonly.rewards.information import leg_threat_cost, node_threat_cost
 from bearingsonly.threats import ThreatField, potential
 from bearingsonly.units import bearing
 
@@ -349,6 +349,26 @@ def test_threat_kernel_has_the_bits_of_the_array_form():
     expected = total * (0.003 * 10.0 / 3)
     assert 0 < np.count_nonzero(expected) < 300
     np.testing.assert_array_equal(got, expected)
+
+
+def test_node_threat_cost_has_the_bits_of_leg_threat_cost():
+    # The planner's per-node form (one start, A legs, far threats skipped) against
+    # leg_threat_cost on the broadcast starts: equal bit for bit. Nodes near, across
+    # and beyond the cut-offs of 5 threats (some nodes feel none, some all).
+    rng = np.random.default_rng(8)
+    threats = ThreatField(centres=rng.uniform(-10, 10, (5, 2)), d_lim=rng.uniform(1, 12, 5),
+                          keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=3, threats=threats)
+    start = rng.uniform(-30, 30, (400, 2))
+    course = rng.uniform(-np.pi, np.pi, (400, 1)) + np.linspace(-1.0, 1.0, 7)
+    got = node_threat_cost(m, start, course, 0.1, 10.0)
+    expected = leg_threat_cost(m, start[:, None, :], course, 0.1, 10.0)
+    assert got.shape == (400, 7)
+    assert 0 < np.count_nonzero(expected.any(axis=1)) < 400
+    np.testing.assert_array_equal(got, expected)
+    # No threat, or ε = 0: exactly zero.
+    none = RewardModel(sigma=SIGMA, epsilon=0.0, threats=threats)
+    np.testing.assert_array_equal(node_threat_cost(none, start, course, 0.1, 10.0), 0.0)
 
 
 # --------------------------------------------------------------------- broadcasting

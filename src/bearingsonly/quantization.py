@@ -225,13 +225,27 @@ def _nearest_kernel(
     score = np.empty(N)
     for b in range(B):
         g = 0 if G == 1 else b
+        gg, hh = gt[g], half[g]
         for m in range(M):
-            for j in range(N):
-                score[j] = -half[g, j]
-            for e in range(d):
-                ze = z[b, m, e]
+            # The same sums in the same order as the general loop below (so the same
+            # bits), written out for the process's 4 and 2 dimensions: one pass over
+            # the scores instead of d + 1 (0.6x the time at d = 4).
+            if d == 4:
+                z0, z1, z2, z3 = z[b, m, 0], z[b, m, 1], z[b, m, 2], z[b, m, 3]
                 for j in range(N):
-                    score[j] += ze * gt[g, e, j]
+                    score[j] = (((-hh[j] + z0 * gg[0, j]) + z1 * gg[1, j])
+                                + z2 * gg[2, j]) + z3 * gg[3, j]
+            elif d == 2:
+                z0, z1 = z[b, m, 0], z[b, m, 1]
+                for j in range(N):
+                    score[j] = (-hh[j] + z0 * gg[0, j]) + z1 * gg[1, j]
+            else:
+                for j in range(N):
+                    score[j] = -hh[j]
+                for e in range(d):
+                    ze = z[b, m, e]
+                    for j in range(N):
+                        score[j] += ze * gg[e, j]
             arg = 0
             best = score[0]
             for j in range(1, N):

@@ -6,6 +6,7 @@ A belief is a mean ``(..., n)`` and covariance ``(..., n, n)`` over any leading
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,13 +163,30 @@ def check_bearings(
         On NaN/inf bearings, NaN states, or an observer on top of the estimate
         (range below 1 mm, where the bearing is undefined).
     """
+    if (isinstance(mean, np.ndarray) and mean.ndim == 1 and np.ndim(z) == 0
+            and isinstance(observer_xy, np.ndarray) and observer_xy.shape == (2,)):
+        # One run (every step of every case): the same tests on Python floats, the same
+        # IEEE arithmetic, at a tenth of the array calls' cost (a fifth of a CKF update).
+        zf, m = float(z), mean.tolist()
+        ox, oy = observer_xy.tolist()
+        if not math.isfinite(zf):
+            raise ValueError("bearing z contains NaN or inf")
+        if not all(map(math.isfinite, m)):
+            raise ValueError("state mean contains NaN or inf")
+        dx, dy = m[0] - ox, m[1] - oy
+        if dx * dx + dy * dy < 1e-12:
+            raise ValueError(_ON_TOP)
+        return
     if not np.all(np.isfinite(z)):
         raise ValueError("bearing z contains NaN or inf")
     if not np.all(np.isfinite(mean)):
         raise ValueError("state mean contains NaN or inf")
     d = mean[..., :2] - observer_xy
     if np.any(d[..., 0] ** 2 + d[..., 1] ** 2 < 1e-12):
-        raise ValueError("observer is on top of the target estimate (range 0): bearing undefined")
+        raise ValueError(_ON_TOP)
+
+
+_ON_TOP = "observer is on top of the target estimate (range 0): bearing undefined"
 
 
 @dataclass(frozen=True)

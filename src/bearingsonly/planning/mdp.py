@@ -61,7 +61,7 @@ from bearingsonly.planning.mission import (
 )
 from bearingsonly.quantization import Quantization, quantize_process
 from bearingsonly.rewards import Reward
-from bearingsonly.rewards.information import RewardModel, leg_threat_cost
+from bearingsonly.rewards.information import RewardModel, node_threat_cost
 from bearingsonly.threats import ThreatField
 from bearingsonly.units import wrap_angle
 
@@ -639,9 +639,8 @@ def _level_threat(level: Level, problem: PlanningProblem) -> NDArray[np.float64]
     close = np.flatnonzero(np.any(d2 <= (field.d_lim + problem.speed * problem.dt) ** 2, axis=1))
     if close.size:
         course = level.course[close, None] + problem.actions[None, :]
-        out[close] = leg_threat_cost(
-            problem.reward, pos[close, None, :], course, problem.speed, problem.dt
-        )
+        out[close] = node_threat_cost(problem.reward, pos[close], course, problem.speed,
+                                      problem.dt)
     return out
 
 

@@ -265,6 +265,8 @@ def _viability(
     stand-off around each target's estimate, :func:`allowed_actions`).
     """
     A = problem.actions.shape[0]
+    if problem.reward.threats.n_threats == 0 and not extra:
+        return np.ones(A, dtype=bool), np.ones(A, dtype=bool)
     turn = problem.max_turn
     # Legs a hard turn needs to turn the observer round, counted as the lookahead is
     # (SAFETY_LOOKAHEAD legs after an action; a caller one leg further on passes one

@@ -101,6 +101,7 @@ __all__ = [
     "closing_terminal_reward",
     "information_rate_perpendicular",
     "leg_threat_cost",
+    "node_threat_cost",
     "orbit_radius",
     "stage_reward",
     "terminal_reward",
@@ -378,6 +379,92 @@ def _threat_sum(
                 out[m] += v if d2 <= lim else 0.0  # cut-off of (22): d <= d_lim
     for m in range(M):
         out[m] *= scale
+
+
+def node_threat_cost(
+    model: RewardModel,
+    position: NDArray[np.float64],
+    course: NDArray[np.float64],
+    speed: float,
+    dt: float,
+) -> NDArray[np.float64]:
+    """Threat term of every leg of a set of nodes, ``(P, A)``.
+
+    Equal, bit for bit, to ``leg_threat_cost(model, position[:, None], course, ...)``,
+    without its broadcast copies (a planner's tree level has one start per node and
+    ``A`` legs from it; the copies were most of the MDP's threat time).
+
+    Parameters
+    ----------
+    model : RewardModel
+    position : ndarray, shape (P, 2)
+        Start of each node's legs (km).
+    course : ndarray, shape (P, A)
+        Course of each leg (rad).
+    speed, dt : float
+        Observer speed (km/s) and leg duration (s).
+
+    Returns
+    -------
+    ndarray, shape (P, A)
+    """
+    field = model.threats
+    out = np.zeros(np.shape(course))
+    if model.epsilon == 0.0 or field.n_threats == 0 or out.size == 0:
+        return out
+    step = speed * dt
+    a = np.asarray(course, dtype=float)
+    dx, dy = step * np.cos(a), step * np.sin(a)
+    _node_threat_sum(np.ascontiguousarray(position, dtype=float), dx, dy,
+                     np.ascontiguousarray(field.centres), field.d_lim * field.d_lim,
+                     POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps),
+                     model.epsilon * dt / int(model.substeps), step * (1.0 + 1e-9), out)
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _node_threat_sum(
+    pos: NDArray[np.float64], dx: NDArray[np.float64], dy: NDArray[np.float64],
+    centres: NDArray[np.float64], lim2: NDArray[np.float64], floor2: float, S: int,
+    scale: float, step: float, out: NDArray[np.float64],
+) -> None:
+    """Loop of :func:`node_threat_cost`: legs ``(P, A)`` from ``pos (P, 2)``.
+
+    Per leg, the operations of :func:`_threat_sum` in its order (sub-steps outer,
+    threats inner), so the bits are the same.
+    """
+    P, A = dx.shape
+    L = centres.shape[0]
+    acc = np.empty(A)
+    near = np.empty(L, dtype=np.int64)
+    for p in range(P):
+        x0, y0 = pos[p, 0], pos[p, 1]
+        # A threat beyond d_lim of the whole leg adds exactly 0.0 to every sub-step's
+        # sum: skipping it changes no bit.
+        m = 0
+        for i in range(L):
+            gx, gy = x0 - centres[i, 0], y0 - centres[i, 1]
+            reach = np.sqrt(lim2[i]) + step
+            if gx * gx + gy * gy <= reach * reach:
+                near[m] = i
+                m += 1
+        acc[:] = 0.0
+        if m == 0:
+            out[p, :] = 0.0
+            continue
+        for j in range(S):
+            f = (j + 0.5) / S
+            for k in range(m):
+                i = near[k]
+                cx, cy, lim = centres[i, 0], centres[i, 1], lim2[i]
+                for a in range(A):
+                    ex = (x0 + f * dx[p, a]) - cx
+                    ey = (y0 + f * dy[p, a]) - cy
+                    d2 = ex * ex + ey * ey
+                    v = 1.0 / np.sqrt(max(d2, floor2))
+                    acc[a] += v if d2 <= lim else 0.0
+        for a in range(A):
+            out[p, a] = acc[a] * scale
 
 
 def leg_threat_cost(
