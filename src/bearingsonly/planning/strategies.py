@@ -608,12 +608,12 @@ class MDPStrategy:
         t = self._offset
         # Several targets: the cells are the plan's primary target's.
         mean, cov = ctx.targets[self._plan.primary] if ctx.targets else (ctx.mean, ctx.cov)
-        weights = (
-            self._plan.quantization.weights[0]
-            if t == 0
-            else _cell_weights(self._plan, t, mean, cov, p.samples, rng)
-        )
-        values = self._plan.action_values(t, self._node, weights)
+        if t == 0:
+            # The plan's own root values: action_values(0, 0, the cells' weights at 0).
+            values = self._plan.root_values
+        else:
+            weights = _cell_weights(self._plan, t, mean, cov, p.samples, rng)
+            values = self._plan.action_values(t, self._node, weights)
         feasible = allowed_actions(ctx, p)
         action = _best_feasible(values, feasible)
         if action is None:
