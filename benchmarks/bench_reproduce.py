@@ -151,7 +151,12 @@ def _cost_section(runs: int) -> str:
         "2.2 % on scenario 4b (0.0 % on scenario 2); re-planning every 3 steps beyond "
         "60 km of the estimate costs 0.73 × the time on scenario 4 at −0.1 % of its "
         "objective but stranded every run of scenario 6 in its wall of threats "
-        "(docs/design.rst). None is taken, since the objective is what the MDP is held to.",
+        "(docs/design.rst). None is taken, since the objective is what the MDP is held to. "
+        "Changes that keep every value bit for bit took what they could (2026-12-22: the "
+        "MDP's threat term per tree node, the quantization's nearest-point search, one "
+        "run's bearing checks): this table's total, measured twice interleaved with the "
+        "previous code, went from 20.0 and 20.6 to 19.0 and 20.0 s per run, the mdp "
+        "cases' part from 9.9 and 10.1 to 9.1 and 9.1 s (0.90 ×); the goal needs 0.6 ×.",
         "",
     ])
 

@@ -12,7 +12,7 @@ from scipy.stats import chi2
 
 from bearingsonly.bounds import pcrlb, position_bound
 from bearingsonly.filters import FILTERS, CubatureKalmanFilter, make_filter
-from bearingsonly.filters.gaussian import LinearGaussianFilter
+from bearingsonly.filters.gaussian import LinearGaussianFilter, check_bearings
 from bearingsonly.models import BearingSensor, ConstantVelocity, StaticTarget, observer_step
 from bearingsonly.units import wrap_angle
 
@@ -327,3 +327,16 @@ def test_bad_input_of_one_run_raises_as_in_a_batch(name):
             f.update(m, c, zz, np.array([30.0, 40.0 + 0.9e-6]))
         out_mean, _ = f.update(m, c, zz, np.array([30.0, 40.0 + 1.1e-6]))
         assert np.all(np.isfinite(out_mean))
+
+
+def test_one_run_bearing_checks_keep_the_arithmetic_of_other_dtypes():
+    # The scalar path is for float64 alone: a float32 range of 1 mm squares to
+    # 1.0000001e-12 in float32 (accepted by the array path), 9.99999997e-13 in doubles
+    # (found by review: refused); int64 d² overflows in the array path (refused).
+    mean32 = np.array([1e-6, 0.0, 0.0, 0.0], dtype=np.float32)
+    check_bearings(mean32, 0.5, np.zeros(2, dtype=np.float32))
+    check_bearings(mean32[None], np.array([0.5]), np.zeros((1, 2), dtype=np.float32))
+    big = np.array([2**32, 0, 0, 0], dtype=np.int64)
+    for m, z in ((big, 0.5), (big[None], np.array([0.5]))):
+        with pytest.raises(ValueError, match="observer is on top"):
+            check_bearings(m, z, np.zeros((*m.shape[:-1], 2), dtype=np.int64))

@@ -213,8 +213,18 @@ def test_nearest_has_the_bits_of_the_array_form(d: int, shared: bool) -> None:
     # first index of the maximum, squared distance from the difference. Labels and
     # distances equal bit for bit, on one grid shared by the batch and on one each.
     rng = np.random.default_rng(90 + d)
-    z = 2.0 * rng.standard_normal((3, 500, d))
     grids = rng.standard_normal((1 if shared else 3, 32, d))
+    # Half the samples at random, half on the bisector of a point and its nearest
+    # neighbour (to round-off): there the two scores tie, and the label depends on
+    # the order the score's terms are summed in, which this pins.
+    z = 2.0 * rng.standard_normal((3, 500, d))
+    g = np.broadcast_to(grids, (3, 32, d))
+    j = rng.integers(0, 32, (3, 250))
+    gj = np.take_along_axis(g, j[..., None], 1)
+    gap = ((g[:, None, :, :] - gj[:, :, None, :]) ** 2).sum(-1)
+    gap[gap == 0] = np.inf
+    gk = np.take_along_axis(g, gap.argmin(-1)[..., None], 1)
+    z[:, 250:] = 0.5 * (gj + gk)
     labels, d2 = _nearest(z, grids[0] if shared else grids)
     half = np.zeros(grids.shape[:2])
     for e in range(d):

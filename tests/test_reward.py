@@ -366,9 +366,53 @@ def test_node_threat_cost_has_the_bits_of_leg_threat_cost():
     assert got.shape == (400, 7)
     assert 0 < np.count_nonzero(expected.any(axis=1)) < 400
     np.testing.assert_array_equal(got, expected)
-    # No threat, or ε = 0: exactly zero.
-    none = RewardModel(sigma=SIGMA, epsilon=0.0, threats=threats)
+    # ε = 0, or no threat at all: exactly zero.
+    off = RewardModel(sigma=SIGMA, epsilon=0.0, threats=threats)
+    np.testing.assert_array_equal(node_threat_cost(off, start, course, 0.1, 10.0), 0.0)
+    empty = ThreatField(centres=np.zeros((0, 2)), d_lim=np.zeros(0), keepout=np.zeros(0))
+    none = RewardModel(sigma=SIGMA, epsilon=0.003, threats=empty)
     np.testing.assert_array_equal(node_threat_cost(none, start, course, 0.1, 10.0), 0.0)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_node_threat_cost_skips_no_threat_that_counts(substeps):
+    # The skipped threats are those out of reach of every sub-step of every leg. Nodes
+    # on the ring where the last sub-step point (at (1 - 1/(2S)) of the leg) lands just
+    # inside or just outside the cut-off, flying straight at the threat: a reach
+    # shorter than d_lim + (1 - 1/(2S)) step would skip the ones inside.
+    c, d_lim, step = np.array([3.0, -2.0]), 5.0, 1.0
+    threats = ThreatField(centres=[c], d_lim=[d_lim], keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=substeps, threats=threats)
+    last = 1.0 - 0.5 / substeps
+    angle = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)
+    u = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    gaps = np.array([-1e-9, -1e-12, 0.0, 1e-12, 1e-9])
+    start = (c + (d_lim + last * step + gaps[:, None, None]) * u).reshape(-1, 2)
+    course = np.arctan2(c[1] - start[:, 1], c[0] - start[:, 0])[:, None]
+    got = node_threat_cost(m, start, course, 0.1, step / 0.1)
+    expected = leg_threat_cost(m, start[:, None, :], course, 0.1, step / 0.1)
+    assert 0 < np.count_nonzero(expected) < expected.size
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_node_threat_cost_at_tiny_steps_far_from_the_origin():
+    # Round-off of the sub-step points scales with the coordinates: a leg of 2e-14 km
+    # at 6000 km from the origin, its node one ulp beyond a threat's cut-off, whose
+    # point rounds onto the cut-off (found by review: a margin relative to the step
+    # skipped this threat).
+    threats = ThreatField(centres=[[-6000.0, 0.0], [0.0, 5.0]], d_lim=[6000.0, 20.0],
+                          keepout=0.0)
+    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=1, threats=threats)
+    start = np.array([[np.spacing(6000.0) / 2 + 5e-15, 0.0]])
+    course = np.array([[np.pi]])
+    expected = leg_threat_cost(m, start[:, None, :], course, 0.1, 2e-13)
+    assert expected[0, 0] > 0
+    np.testing.assert_array_equal(node_threat_cost(m, start, course, 0.1, 2e-13), expected)
+    # An infinite scale (ε dt / S overflows): NaN where no threat is felt, as before.
+    huge = RewardModel(sigma=SIGMA, epsilon=1e300, threats=threats)
+    far = np.array([[5000.0, 5000.0]])
+    np.testing.assert_array_equal(node_threat_cost(huge, far, course, 1e-12, 1e10),
+                                  leg_threat_cost(huge, far[:, None, :], course, 1e-12, 1e10))
 
 
 # --------------------------------------------------------------------- broadcasting

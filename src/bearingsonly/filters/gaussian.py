@@ -163,8 +163,10 @@ def check_bearings(
         On NaN/inf bearings, NaN states, or an observer on top of the estimate
         (range below 1 mm, where the bearing is undefined).
     """
-    if (isinstance(mean, np.ndarray) and mean.ndim == 1 and np.ndim(z) == 0
-            and isinstance(observer_xy, np.ndarray) and observer_xy.shape == (2,)):
+    if (isinstance(mean, np.ndarray) and mean.dtype == np.float64 and mean.ndim == 1
+            and mean.shape[0] >= 2 and _float64_scalar(z)
+            and isinstance(observer_xy, np.ndarray) and observer_xy.dtype == np.float64
+            and observer_xy.shape == (2,)):
         # One run (every step of every case): the same tests on Python floats, the same
         # IEEE arithmetic, at a tenth of the array calls' cost (a fifth of a CKF update).
         zf, m = float(z), mean.tolist()
@@ -187,6 +189,14 @@ def check_bearings(
 
 
 _ON_TOP = "observer is on top of the target estimate (range 0): bearing undefined"
+
+
+def _float64_scalar(z: object) -> bool:
+    # Python floats are IEEE doubles: other dtypes (float32, int64, longdouble) would
+    # be tested in another arithmetic than the array path's, and decide differently.
+    if type(z) is float:
+        return True
+    return isinstance(z, (np.float64, np.ndarray)) and z.dtype == np.float64 and z.ndim == 0
 
 
 @dataclass(frozen=True)

@@ -412,13 +412,18 @@ def node_threat_cost(
     out = np.zeros(np.shape(course))
     if model.epsilon == 0.0 or field.n_threats == 0 or out.size == 0:
         return out
+    scale = model.epsilon * dt / int(model.substeps)
+    if not math.isfinite(scale):
+        # 0 × inf is NaN in leg_threat_cost for a leg that feels no threat; the skip
+        # below would write 0.0 there.
+        return leg_threat_cost(model, np.asarray(position)[:, None, :], course, speed, dt)
     step = speed * dt
     a = np.asarray(course, dtype=float)
     dx, dy = step * np.cos(a), step * np.sin(a)
     _node_threat_sum(np.ascontiguousarray(position, dtype=float), dx, dy,
                      np.ascontiguousarray(field.centres), field.d_lim * field.d_lim,
-                     POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps),
-                     model.epsilon * dt / int(model.substeps), step * (1.0 + 1e-9), out)
+                     POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps), scale,
+                     step, out)
     return out
 
 
@@ -440,11 +445,15 @@ def _node_threat_sum(
     for p in range(P):
         x0, y0 = pos[p, 0], pos[p, 1]
         # A threat beyond d_lim of the whole leg adds exactly 0.0 to every sub-step's
-        # sum: skipping it changes no bit.
+        # sum: skipping it changes no bit. The margin covers the round-off of the
+        # sub-step points, which scales with the coordinates, not with the step (a
+        # step of 1e-13 km at 6000 km was skipped with a margin relative to the step).
         m = 0
         for i in range(L):
-            gx, gy = x0 - centres[i, 0], y0 - centres[i, 1]
-            reach = np.sqrt(lim2[i]) + step
+            cx, cy = centres[i, 0], centres[i, 1]
+            gx, gy = x0 - cx, y0 - cy
+            lim = np.sqrt(lim2[i])
+            reach = lim + step + 1e-9 * (abs(x0) + abs(y0) + abs(cx) + abs(cy) + lim + step)
             if gx * gx + gy * gy <= reach * reach:
                 near[m] = i
                 m += 1
