@@ -319,7 +319,10 @@ BAD_INPUTS = [
     ("speed<=0", _set("observer.speed_km_s", -1.0), "observer.speed_km_s",
      "must be > 0 (got -1.0)"),
     ("sigma<=0", _set("sensor.sigma_deg", 0.0), "sensor.sigma_deg", ">= 0.001"),
-    ("turn<=0", _set("observer.max_turn_deg", 0.0), "observer.max_turn_deg", "> 0"),
+    ("turn<=0", _set("observer.max_turn_deg", 0.0), "observer.max_turn_deg", ">= 1e-06"),
+    # 1e-306° validated, then overflowed the resource check (a traceback).
+    ("turn-tiny", _set("observer.max_turn_deg", 1e-306), "observer.max_turn_deg",
+     ">= 1e-06"),
     ("turn>180", _set("observer.max_turn_deg", 181.0), "observer.max_turn_deg", "<= 180"),
     ("actions<1", _set("observer.actions", 0), "observer.actions", ">= 1"),
     ("std<=0", _set("filter.position_std_km", 0.0), "filter.position_std_km", ">= 0.001"),

@@ -34,7 +34,7 @@ minimal file needs only ``name``, ``duration_s``, ``dt_s``, ``[target] motion, p
     position_km = [0.0, 0.0]          # required
     speed_km_s = 0.1                  # 0 < . <= 1
     course_deg = 45.0                 # initial course, counter-clockwise from east (27)
-    max_turn_deg = 60.0               # 0 < max_turn <= 180: course change per step
+    max_turn_deg = 60.0               # 1e-6 <= max_turn <= 180: course change per step
     actions = 7                       # >= 1 course changes evenly over ±max_turn
     legs = []                         # script of strategy "scripted": e.g.
                                       # [{ course_deg = -50.0, duration_s = 900.0 }, ...]:
@@ -319,11 +319,16 @@ MAX_HORIZON_STEPS = 1000
 #: Widest beam of the planning limit: 1,000 takes 2.6 s for 3 steps of a short
 #: scenario; 100,000 did not finish them in a minute and 10⁹ failed allocating 224 GiB.
 MAX_LIMIT_WIDTH = 1000
+#: Smallest ``[observer] max_turn_deg`` (degrees per step): 1e-306° validated and then
+#: overflowed the resource check (a course bin of 2π / spacing); turns this fine are
+#: below the round-off the course arithmetic is written for (1e-9 rad).
+MIN_TURN_DEG = 1e-6
 #: Largest process-noise intensity q (km²/s³), of the target and of the filter: at 1
 #: the velocity of a 30-min run wanders by 42 km/s and every strategy and filter still
 #: ended finite; 1e306 validated and then gave a NaN covariance (exit 1).
 Q_LIMIT_KM2_S3 = 1.0
 _Intensity = _within(0.0, Q_LIMIT_KM2_S3)
+_Turn = _within(MIN_TURN_DEG, 180.0)
 _Coord = _within(-COORD_KM_LIMIT, COORD_KM_LIMIT)
 _Distance = _within(0.0, DISTANCE_KM_LIMIT)
 _PositiveDistance = _positive_up_to(DISTANCE_KM_LIMIT)
@@ -407,7 +412,7 @@ class ObserverConfig(BaseModel):
     """Constant observer speed v of (27)."""
     course_deg: _Finite = 45.0
     """Initial course, counter-clockwise from east (27)."""
-    max_turn_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=180)] = 60.0
+    max_turn_deg: _Turn = 60.0
     """Largest course change per step; the actions spread evenly over ±max_turn_deg."""
     # At most 361 (every degree of ±180°): the turn set is built as an array before any
     # memory check, and 2**31 actions allocated 16 GiB in `validate`.
