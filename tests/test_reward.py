@@ -325,15 +325,20 @@ def test_threat_term_equals_midpoint_sum_of_potential():
     np.testing.assert_allclose(got, 0.002 * V.sum(-1) * dt / 3, rtol=1e-13)
 
 
+def _five_random_threats(rng: np.random.Generator) -> tuple[ThreatField, RewardModel]:
+    """5 threats in ±10 km with cut-offs of 1–12 km, and a reward (ε = 0.003, S = 3) of them."""
+    threats = ThreatField(centres=rng.uniform(-10, 10, (5, 2)), d_lim=rng.uniform(1, 12, 5),
+                          keepout=0.0)
+    return threats, RewardModel(sigma=SIGMA, epsilon=0.003, substeps=3, threats=threats)
+
+
 def test_threat_kernel_has_the_bits_of_the_array_form():
     # The compiled threat term against the same midpoint sum written with numpy
     # arrays (sub-steps outer, threats inner, one operation at a time), the form it
     # replaced: equal bit for bit, since numba fuses no multiply-add without fastmath.
     # Random legs around 5 threats, some midpoints inside a cut-off and some beyond.
     rng = np.random.default_rng(7)
-    threats = ThreatField(centres=rng.uniform(-10, 10, (5, 2)), d_lim=rng.uniform(1, 12, 5),
-                          keepout=0.0)
-    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=3, threats=threats)
+    threats, m = _five_random_threats(rng)
     start = rng.uniform(-15, 15, (300, 2))
     course = rng.uniform(-np.pi, np.pi, 300)
     got = leg_threat_cost(m, start, course, 0.1, 10.0)
@@ -356,9 +361,7 @@ def test_node_threat_cost_has_the_bits_of_leg_threat_cost():
     # leg_threat_cost on the broadcast starts: equal bit for bit. Nodes near, across
     # and beyond the cut-offs of 5 threats (some nodes feel none, some all).
     rng = np.random.default_rng(8)
-    threats = ThreatField(centres=rng.uniform(-10, 10, (5, 2)), d_lim=rng.uniform(1, 12, 5),
-                          keepout=0.0)
-    m = RewardModel(sigma=SIGMA, epsilon=0.003, substeps=3, threats=threats)
+    threats, m = _five_random_threats(rng)
     start = rng.uniform(-30, 30, (400, 2))
     course = rng.uniform(-np.pi, np.pi, (400, 1)) + np.linspace(-1.0, 1.0, 7)
     got = node_threat_cost(m, start, course, 0.1, 10.0)
