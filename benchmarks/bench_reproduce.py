@@ -14,6 +14,12 @@ there instead of a temporary directory that is removed afterwards),
 ``BENCH_REPRODUCE_FROM`` (render the ``timings.json`` of a reproduction kept earlier
 instead of running one). Then, in this process, the cost per run of every case and of
 each scenario's planning limit (:func:`case_costs`): where the time goes.
+
+``BENCH_REPRODUCE_AGAINST=<git revision>`` adds the same cost table measured side by side
+with that revision (:func:`side_by_side`): its source checked out in a temporary git
+worktree, the two measured in child processes in turn (``BENCH_REPRODUCE_ROUNDS`` rounds,
+default 2), since this machine's speed drifts by tens of percent within an hour and only
+interleaved measurements compare two versions of the code.
 """
 
 from __future__ import annotations
@@ -21,6 +27,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -92,13 +101,71 @@ def case_costs(runs: int = COST_RUNS, campaign_runs: int = 100
     return rows, kinds
 
 
+#: Child process of :func:`side_by_side`: the cost table's sums by kind, as JSON.
+_COSTS_CHILD = (
+    "import json, sys; from benchmarks.bench_reproduce import case_costs; "
+    "print(json.dumps(case_costs(int(sys.argv[1]))[1]))"
+)
+
+
+def side_by_side(revision: str, rounds: int = 2, runs: int = 2) -> str:
+    """Markdown: :func:`case_costs` of ``revision`` and of this tree, interleaved.
+
+    ``revision`` is checked out in a temporary ``git worktree``; each round measures it
+    and then this tree, each in a fresh child process (``PYTHONPATH`` puts the source
+    tree first, the benchmarks of this tree after it), ``runs`` warm runs per case.
+    The table gives every round's seconds per run by kind and the ratio of the medians.
+    """
+    repo = Path(__file__).resolve().parent.parent
+    rev = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", revision],
+                         check=True, capture_output=True, text=True).stdout.strip()
+    tree = Path(tempfile.mkdtemp(prefix="bench_against_"))
+    subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(tree), rev],
+                   check=True, capture_output=True)
+    try:
+        sums: dict[str, list[dict[str, float]]] = {rev: [], "this tree": []}
+        for _ in range(rounds):
+            for label, src in ((rev, tree / "src"), ("this tree", repo / "src")):
+                env = {**os.environ, "PYTHONPATH": f"{src}{os.pathsep}{repo}"}
+                out = subprocess.run([sys.executable, "-c", _COSTS_CHILD, str(runs)],
+                                     check=True, capture_output=True, text=True, env=env)
+                kinds = json.loads(out.stdout.strip().splitlines()[-1])
+                sums[label].append({**kinds, "total": sum(kinds.values())})
+    finally:
+        subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tree)],
+                       check=False, capture_output=True)
+        shutil.rmtree(tree, ignore_errors=True)
+    rows = []
+    for kind in sums[rev][0]:
+        old = [r[kind] for r in sums[rev]]
+        new = [r[kind] for r in sums["this tree"]]
+        rows.append([kind, " / ".join(f"{v:.2f}" for v in old),
+                     " / ".join(f"{v:.2f}" for v in new),
+                     f"{statistics.median(new) / statistics.median(old):.3f}"])
+    return "\n".join([
+        "", f"## Side by side with {rev}", "",
+        f"Seconds of one core per run by kind ({runs} warm runs per case), {rounds} rounds, "
+        f"each measuring {rev} and then this tree in fresh processes:", "",
+        markdown_table(["kind", f"{rev} (each round)", "this tree (each round)",
+                        "ratio of medians"], rows), "",
+    ])
+
+
+def _against() -> str:
+    revision = os.environ.get("BENCH_REPRODUCE_AGAINST")
+    if not revision:
+        return ""
+    return side_by_side(revision, int(os.environ.get("BENCH_REPRODUCE_ROUNDS", "2")))
+
+
 def main() -> str:
     """Run the reproduction once (or read one); return the markdown body of the report."""
     done = os.environ.get("BENCH_REPRODUCE_FROM")
     if done:
         timings = json.loads((Path(done) / "timings.json").read_text(encoding="utf-8"))
         return (f"Read from `{done}/timings.json` (a reproduction run by this benchmark "
-                "earlier, not re-run).\n\n" + render(timings) + _cost_section(timings["runs"]))
+                "earlier, not re-run).\n\n" + render(timings) + _cost_section(timings["runs"])
+                + _against())
     runs = int(os.environ.get("BENCH_REPRODUCE_RUNS", "100"))
     names = os.environ.get("BENCH_REPRODUCE_SCENARIOS")
     scenarios = tuple(names.split(",")) if names else SCENARIOS
@@ -110,7 +177,7 @@ def main() -> str:
     finally:
         if not keep:
             shutil.rmtree(out, ignore_errors=True)
-    return render(timings) + _cost_section(runs)
+    return render(timings) + _cost_section(runs) + _against()
 
 
 def _cost_section(runs: int) -> str:
