@@ -625,23 +625,10 @@ def _leg_information(
 
 
 def _level_threat(level: Level, problem: PlanningProblem) -> NDArray[np.float64]:
-    """Threat term ``(P, A)`` of every leg of a level.
-
-    Only nodes within ``d_lim`` plus one leg of some threat can feel its
-    potential (22); the term is evaluated for those and is exactly 0 elsewhere.
-    """
-    field = problem.reward.threats
-    out = np.zeros((level.size, problem.actions.shape[0]))
-    if field.n_threats == 0 or problem.reward.epsilon == 0:
-        return out
-    pos = level.position
-    d2 = ((pos[:, None, :] - field.centres[None, :, :]) ** 2).sum(axis=-1)
-    close = np.flatnonzero(np.any(d2 <= (field.d_lim + problem.speed * problem.dt) ** 2, axis=1))
-    if close.size:
-        course = level.course[close, None] + problem.actions[None, :]
-        out[close] = node_threat_cost(problem.reward, pos[close], course, problem.speed,
-                                      problem.dt)
-    return out
+    """Threat term ``(P, A)`` of every leg of a level (:func:`node_threat_cost`, which
+    evaluates it only where a threat is within reach and writes exactly 0 elsewhere)."""
+    course = level.course[:, None] + problem.actions[None, :]
+    return node_threat_cost(problem.reward, level.position, course, problem.speed, problem.dt)
 
 
 def solve(

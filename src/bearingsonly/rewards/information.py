@@ -417,23 +417,41 @@ def node_threat_cost(
         # 0 × inf is NaN in leg_threat_cost for a leg that feels no threat; the skip
         # below would write 0.0 there.
         return leg_threat_cost(model, np.asarray(position)[:, None, :], course, speed, dt)
+    pos = np.asarray(position, dtype=float)
     step = speed * dt
-    a = np.asarray(course, dtype=float)
+    # A threat beyond d_lim of a node's whole leg adds exactly 0.0 to every sub-step's
+    # sum: skipping it changes no bit, and a node no threat reaches is 0 without any
+    # work (most of a tree, far from the threats). The margin covers the round-off of
+    # the sub-step points, which scales with the coordinates, not with the step (a
+    # step of 1e-13 km at 6000 km was skipped with a margin relative to the step).
+    far = field.d_lim + step
+    reach = far + 1e-9 * (np.abs(pos).sum(axis=1)[:, None] + (np.abs(field.centres).sum(axis=1)
+                                                             + far))
+    gx = pos[:, 0, None] - field.centres[:, 0]
+    gy = pos[:, 1, None] - field.centres[:, 1]
+    near = gx * gx + gy * gy <= reach * reach  # (P, L)
+    close = np.flatnonzero(near.any(axis=1))
+    if close.size == 0:
+        return out
+    a = np.asarray(course, dtype=float)[close]
     dx, dy = step * np.cos(a), step * np.sin(a)
-    _node_threat_sum(np.ascontiguousarray(position, dtype=float), dx, dy,
-                     np.ascontiguousarray(field.centres), field.d_lim * field.d_lim,
-                     POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM, int(model.substeps), scale,
-                     step, out)
+    result = np.empty(a.shape)
+    _node_threat_sum(np.ascontiguousarray(pos[close]), dx, dy,
+                     np.ascontiguousarray(near[close]), np.ascontiguousarray(field.centres),
+                     field.d_lim * field.d_lim, POTENTIAL_FLOOR_KM * POTENTIAL_FLOOR_KM,
+                     int(model.substeps), scale, result)
+    out[close] = result
     return out
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _node_threat_sum(
     pos: NDArray[np.float64], dx: NDArray[np.float64], dy: NDArray[np.float64],
-    centres: NDArray[np.float64], lim2: NDArray[np.float64], floor2: float, S: int,
-    scale: float, step: float, out: NDArray[np.float64],
+    near: NDArray[np.bool_], centres: NDArray[np.float64], lim2: NDArray[np.float64],
+    floor2: float, S: int, scale: float, out: NDArray[np.float64],
 ) -> None:
-    """Loop of :func:`node_threat_cost`: legs ``(P, A)`` from ``pos (P, 2)``.
+    """Loop of :func:`node_threat_cost`: legs ``(P, A)`` from ``pos (P, 2)``, summing the
+    threats ``near (P, L)`` marks.
 
     Per leg, the operations of :func:`_threat_sum` in its order (sub-steps outer,
     threats inner), so the bits are the same.
@@ -441,30 +459,14 @@ def _node_threat_sum(
     P, A = dx.shape
     L = centres.shape[0]
     acc = np.empty(A)
-    near = np.empty(L, dtype=np.int64)
     for p in range(P):
         x0, y0 = pos[p, 0], pos[p, 1]
-        # A threat beyond d_lim of the whole leg adds exactly 0.0 to every sub-step's
-        # sum: skipping it changes no bit. The margin covers the round-off of the
-        # sub-step points, which scales with the coordinates, not with the step (a
-        # step of 1e-13 km at 6000 km was skipped with a margin relative to the step).
-        m = 0
-        for i in range(L):
-            cx, cy = centres[i, 0], centres[i, 1]
-            gx, gy = x0 - cx, y0 - cy
-            lim = np.sqrt(lim2[i])
-            reach = lim + step + 1e-9 * (abs(x0) + abs(y0) + abs(cx) + abs(cy) + lim + step)
-            if gx * gx + gy * gy <= reach * reach:
-                near[m] = i
-                m += 1
         acc[:] = 0.0
-        if m == 0:
-            out[p, :] = 0.0
-            continue
         for j in range(S):
             f = (j + 0.5) / S
-            for k in range(m):
-                i = near[k]
+            for i in range(L):
+                if not near[p, i]:
+                    continue
                 cx, cy, lim = centres[i, 0], centres[i, 1], lim2[i]
                 for a in range(A):
                     ex = (x0 + f * dx[p, a]) - cx
