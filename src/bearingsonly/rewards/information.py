@@ -350,6 +350,18 @@ def _threat_kernel(
     return total.reshape(shape)
 
 
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _potential_at(x: float, y: float, cx: float, cy: float, lim2: float, floor2: float
+                  ) -> float:
+    """One threat's potential (22) at ``(x, y)``: ``1 / max(d, floor)`` within the cut-off
+    (``d² <= lim2``), else 0.0 (a select, so that the callers' loops vectorise)."""
+    ex = x - cx
+    ey = y - cy
+    d2 = ex * ex + ey * ey
+    v = 1.0 / np.sqrt(max(d2, floor2))
+    return v if d2 <= lim2 else 0.0
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _threat_sum(
     x0: NDArray[np.float64], y0: NDArray[np.float64], dx: NDArray[np.float64],
@@ -372,11 +384,8 @@ def _threat_sum(
         for i in range(centres.shape[0]):
             cx, cy, lim = centres[i, 0], centres[i, 1], lim2[i]
             for m in range(M):
-                ex = (x0[m] + f * dx[m]) - cx
-                ey = (y0[m] + f * dy[m]) - cy
-                d2 = ex * ex + ey * ey
-                v = 1.0 / np.sqrt(max(d2, floor2))
-                out[m] += v if d2 <= lim else 0.0  # cut-off of (22): d <= d_lim
+                out[m] += _potential_at(x0[m] + f * dx[m], y0[m] + f * dy[m], cx, cy, lim,
+                                        floor2)
     for m in range(M):
         out[m] *= scale
 
@@ -469,11 +478,8 @@ def _node_threat_sum(
                     continue
                 cx, cy, lim = centres[i, 0], centres[i, 1], lim2[i]
                 for a in range(A):
-                    ex = (x0 + f * dx[p, a]) - cx
-                    ey = (y0 + f * dy[p, a]) - cy
-                    d2 = ex * ex + ey * ey
-                    v = 1.0 / np.sqrt(max(d2, floor2))
-                    acc[a] += v if d2 <= lim else 0.0
+                    acc[a] += _potential_at(x0 + f * dx[p, a], y0 + f * dy[p, a], cx, cy, lim,
+                                            floor2)
         for a in range(A):
             out[p, a] = acc[a] * scale
 
